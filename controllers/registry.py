@@ -1,0 +1,52 @@
+"""Name -> controller factory. Built-ins register here; later packages and users extend it."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from sim.controller import Controller
+
+_FACTORIES: dict[str, Callable[..., Controller]] = {}
+_LAZY: dict[str, str] = {}
+"""Names whose factory lives in a module imported on first use (keeps start-up light)."""
+
+
+class UnknownControllerError(KeyError):
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def register(name: str, factory: Callable[..., Controller], *, overwrite: bool = False) -> None:
+    """Make ``make(name)`` call ``factory(**kwargs)``."""
+    if name in _FACTORIES and not overwrite:
+        raise ValueError(f"controller {name!r} is already registered")
+    _FACTORIES[name] = factory
+
+
+def register_lazy(name: str, module: str) -> None:
+    """``module`` registers ``name`` when imported."""
+    _LAZY[name] = module
+
+
+def available() -> list[str]:
+    return sorted(set(_FACTORIES) | set(_LAZY))
+
+
+def make(name: str, **kwargs) -> Controller:
+    if name not in _FACTORIES and name in _LAZY:
+        import importlib
+
+        importlib.import_module(_LAZY[name])
+    if name not in _FACTORIES:
+        raise UnknownControllerError(f"unknown controller {name!r}; available: {', '.join(available())}")
+    return _FACTORIES[name](**kwargs)
+
+
+def _register_builtins() -> None:
+    from controllers import basic
+
+    register("stand", basic.StandController)
+    register("zero", basic.ZeroTorqueController)
+
+
+_register_builtins()

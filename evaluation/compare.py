@@ -1,0 +1,203 @@
+"""Compare controllers on BRUCE: speed tracking, motor power / energy, body height, CoT.
+
+    python -m evaluation.compare --controllers stand,zero --speeds 0.0 --runs 2 --duration 5
+
+Each (controller, speed, run) is one harness episode; run r uses seed ``seed + r`` (it
+perturbs the initial joint angles). Metrics are measured after ``--warmup`` seconds.
+Results go to ``--out`` (summary.json, summary.csv, report.md), rewritten atomically after
+every finished run; re-running with the same ``--out`` skips the runs already there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import sys
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from controllers import registry
+from evaluation.trials import TrialSpec, default_jobs, run_trials, write_json_atomic, write_text_atomic
+
+SUMMARY_FIELDS = (
+    "controller", "speed_cmd_mps", "run", "seed", "fell", "duration_s", "speed_mean_mps", "speed_error_mps",
+    "power_mean_w", "energy_j", "body_height_mean_m", "body_height_std_m", "cost_of_transport",
+    "lateral_speed_mean_mps", "fall_reason", "failed", "error",
+)
+TABLE_METRICS = (
+    ("speed_mean_mps", "speed [m/s]"), ("power_mean_w", "power [W]"), ("energy_j", "energy [J]"),
+    ("body_height_mean_m", "height [m]"), ("cost_of_transport", "CoT"),
+)
+
+
+class UsageError(Exception):
+    """Bad command-line input: printed as one line, exit code 2."""
+
+
+def _float_list(text: str, what: str) -> list[float]:
+    try:
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UsageError(f"--{what} must be comma-separated numbers, got {text!r} (example: --{what} 0.1,0.15,0.2)")
+    if not values or not all(math.isfinite(v) for v in values):
+        raise UsageError(f"--{what} needs at least one finite number, got {text!r}")
+    return values
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m evaluation.compare", description=__doc__.split("\n\n")[0])
+    p.add_argument("--controllers", default="mpc,ppo,eco", help="comma-separated registered names")
+    p.add_argument("--speeds", default="0.1,0.15,0.2", help="commanded forward speeds [m/s], comma-separated")
+    p.add_argument("--vy", type=float, default=0.0, help="commanded lateral speed [m/s]")
+    p.add_argument("--yaw-rate", type=float, default=0.0, help="commanded yaw rate [rad/s]")
+    p.add_argument("--runs", type=int, default=10, help="repeated runs per controller and speed")
+    p.add_argument("--duration", type=float, default=12.0, help="episode length [s], warm-up included")
+    p.add_argument("--warmup", type=float, default=2.0, help="seconds excluded from the metrics")
+    p.add_argument("--seed", type=int, default=0, help="seed of run 0 (run r uses seed + r)")
+    p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
+    p.add_argument("--out", default=None, help="output folder (default: results/compare-<timestamp>)")
+    p.add_argument("--save-records", action="store_true", help="also save every run's per-step record (.npz)")
+    args = p.parse_args(argv)
+
+    args.controller_names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not args.controller_names:
+        raise UsageError("--controllers is empty; give names such as --controllers stand,zero")
+    known = registry.available()
+    for name in args.controller_names:
+        if name not in known:
+            raise UsageError(f"unknown controller {name!r}; available: {', '.join(known)} (fix --controllers)")
+    args.speed_list = _float_list(args.speeds, "speeds")
+    if any(abs(v) > 1.0 for v in args.speed_list):
+        raise UsageError(f"--speeds {args.speeds}: BRUCE walks at |v| <= 1.0 m/s; give speeds in m/s")
+    if not args.duration > 0 or not math.isfinite(args.duration):
+        raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
+    if not 0 <= args.warmup < args.duration:
+        raise UsageError(f"--warmup must be in [0, duration), got {args.warmup} with --duration {args.duration}")
+    if args.runs < 1:
+        raise UsageError(f"--runs must be at least 1, got {args.runs}")
+    if args.jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
+    if args.out is None:
+        args.out = str(Path("results") / f"compare-{datetime.now().strftime('%Y%m%d-%H%M%S')}")
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        raise UsageError(f"--out {out}: parent folder {out.parent} does not exist; create it first (mkdir -p {out.parent})")
+    return args
+
+
+def aggregate(records: list[dict]) -> list[dict]:
+    """mean and std per (controller, speed) over the runs that neither fell nor failed."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in records:
+        groups.setdefault((r["controller"], r["speed_cmd_mps"]), []).append(r)
+    rows = []
+    for (ctrl, speed), runs in groups.items():
+        ok = [r for r in runs if not r.get("fell") and not r.get("failed")]
+        row = dict(controller=ctrl, speed_cmd_mps=speed, runs=len(runs),
+                   falls=sum(bool(r.get("fell")) for r in runs), failures=sum(bool(r.get("failed")) for r in runs))
+        for key, _ in TABLE_METRICS:
+            vals = np.array([r[key] for r in ok if r.get(key) is not None], dtype=float)
+            vals = vals[np.isfinite(vals)]
+            row[f"{key}_mean"] = float(vals.mean()) if len(vals) else math.nan
+            row[f"{key}_std"] = float(vals.std()) if len(vals) else math.nan
+        rows.append(row)
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    head = ["controller", "v_cmd", "falls"] + [label for _, label in TABLE_METRICS]
+    lines = [head]
+    for r in rows:
+        cells = [r["controller"], f"{r['speed_cmd_mps']:.3f}", f"{r['falls']}/{r['runs']}"
+                 + (f" ({r['failures']} failed)" if r["failures"] else "")]
+        for key, _ in TABLE_METRICS:
+            m, s = r[f"{key}_mean"], r[f"{key}_std"]
+            cells.append("-" if not math.isfinite(m) else f"{m:.4g} ± {s:.2g}")
+        lines.append(cells)
+    widths = [max(len(row[i]) for row in lines) for i in range(len(head))]
+    fmt = lambda row: "  ".join(c.ljust(w) for c, w in zip(row, widths))
+    return "\n".join([fmt(lines[0]), "  ".join("-" * w for w in widths)] + [fmt(r) for r in lines[1:]])
+
+
+def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> None:
+    records = sorted(records, key=lambda r: (r["controller"], r["speed_cmd_mps"], r["run"]))
+    write_json_atomic(out / "summary.json", records)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=SUMMARY_FIELDS, extrasaction="ignore")
+    writer.writeheader()
+    for r in records:
+        writer.writerow({k: r.get(k) for k in SUMMARY_FIELDS})
+    write_text_atomic(out / "summary.csv", buf.getvalue())
+    table = format_table(aggregate(records))
+    notes = [f"- `{r['controller']}` v={r['speed_cmd_mps']} run {r['run']}: "
+             + (f"FAILED: {r['error']}" if r.get("failed") else f"fell at {r.get('fall_time_s'):.2f} s ({r.get('fall_reason')})")
+             for r in records if r.get("failed") or r.get("fell")]
+    report = [
+        "# Controller comparison", "",
+        f"Command: python -m evaluation.compare {' '.join(sys.argv[1:]) if args.argv is None else ' '.join(args.argv)}", "",
+        f"Episodes of {args.duration} s; metrics over the window after a {args.warmup} s warm-up; "
+        "power is sum over the 10 leg joints of |tau qdot| at every 1 kHz physics step; "
+        "mean ± std over the runs that did not fall or fail.", "",
+        "```", table, "```", "",
+    ]
+    if notes:
+        report += ["## Falls and failures", ""] + notes + [""]
+    write_text_atomic(out / "report.md", "\n".join(report))
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = parse_args(argv)
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    args.argv = argv
+    out = Path(args.out)
+    out.mkdir(exist_ok=True)
+    if args.save_records:
+        (out / "records").mkdir(exist_ok=True)
+
+    done: dict[tuple, dict] = {}
+    if (out / "summary.json").exists():
+        try:
+            for r in json.loads((out / "summary.json").read_text()):
+                done[(r["controller"], round(r["speed_cmd_mps"], 6), r["run"], r["seed"])] = r
+        except (json.JSONDecodeError, KeyError, TypeError):
+            print(f"warning: {out / 'summary.json'} is unreadable; starting over", file=sys.stderr)
+
+    specs = []
+    for ctrl in args.controller_names:
+        for speed in args.speed_list:
+            for run in range(args.runs):
+                rec = str(out / "records" / f"{ctrl}_v{speed:.3f}_run{run}.npz") if args.save_records else None
+                specs.append(TrialSpec(controller=ctrl, speed_cmd_mps=speed, run=run, seed=args.seed + run,
+                                       duration_s=args.duration, warmup_s=args.warmup, vy_cmd_mps=args.vy,
+                                       yaw_rate_cmd_radps=args.yaw_rate, record_path=rec))
+    wanted = {s.key for s in specs}
+    records = [r for k, r in done.items() if k in wanted]
+    todo = [s for s in specs if s.key not in done]
+    if len(todo) < len(specs):
+        print(f"resuming: {len(specs) - len(todo)} of {len(specs)} runs already in {out}", file=sys.stderr)
+
+    def on_result(spec, record):
+        records.append(record)
+        write_summary(out, records, args)
+
+    run_trials(todo, jobs=args.jobs, desc="compare", on_result=on_result)
+    write_summary(out, records, args)
+    print(format_table(aggregate(records)))
+    failed = [r for r in records if r.get("failed")]
+    for r in failed:
+        print(f"failed: {r['controller']} v={r['speed_cmd_mps']} run {r['run']}: {r['error']}", file=sys.stderr)
+    print(f"results written to {out}/ (summary.json, summary.csv, report.md)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

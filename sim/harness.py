@@ -1,0 +1,307 @@
+"""The shared MuJoCo harness: every controller runs through :func:`run_episode`.
+
+Physics at 1 kHz (configurable); the leg PD law and the +-10.5 Nm clamp are evaluated by
+the model's actuators at every physics step (see ``sim.robot.set_leg_actuation``), so
+they are identical for every controller; each controller is called at its own period.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from sim.controller import Controller, Observation, Privileged
+from sim.pushes import PushApplier, PushSpec, foot_in_contact
+from sim.robot import RobotIndex, load_model, reset_to_nominal, set_leg_actuation
+
+
+@dataclass(frozen=True)
+class VelocityCommand:
+    """Piecewise-constant (vx m/s, vy m/s, yaw rate rad/s); segment i holds from its start time."""
+
+    segments: tuple[tuple[float, float, float, float], ...] = ((0.0, 0.0, 0.0, 0.0),)
+
+    @staticmethod
+    def constant(vx: float = 0.0, vy: float = 0.0, yaw_rate: float = 0.0) -> "VelocityCommand":
+        return VelocityCommand(((0.0, vx, vy, yaw_rate),))
+
+    def __post_init__(self):
+        starts = [s[0] for s in self.segments]
+        if not self.segments or starts[0] != 0.0 or starts != sorted(starts):
+            raise ValueError("VelocityCommand segments must start at t=0 and be sorted by time")
+
+    def at(self, t_s: float) -> np.ndarray:
+        current = self.segments[0]
+        for seg in self.segments:
+            if seg[0] <= t_s + 1e-12:
+                current = seg
+        return np.array(current[1:], dtype=float)
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Gaussian noise (1 sigma) added to what the controller observes."""
+
+    q_rad: float = 0.0
+    qd_radps: float = 0.0
+    gyro_radps: float = 0.0
+    quat: float = 0.0
+
+
+@dataclass(frozen=True)
+class FallCriteria:
+    min_base_height_m: float = 0.25
+    max_tilt_rad: float = 1.0
+    """Angle between the base z axis and the world vertical."""
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    duration_s: float = 10.0
+    timestep_s: float = 0.001
+    command: VelocityCommand = field(default_factory=VelocityCommand)
+    pushes: tuple[PushSpec, ...] = ()
+    sensor_noise: SensorNoise | None = None
+    action_delay_s: float = 0.0
+    fall: FallCriteria = field(default_factory=FallCriteria)
+    fall_check_period_s: float = 0.005
+    stop_on_fall: bool = True
+    init_joint_noise_rad: float = 0.0
+    """Uniform +- noise on the initial leg joint angles (varies repeated runs)."""
+    seed: int = 0
+
+    def __post_init__(self):
+        if not self.duration_s > 0:
+            raise ValueError(f"duration_s must be positive, got {self.duration_s}")
+        if not self.timestep_s > 0:
+            raise ValueError(f"timestep_s must be positive, got {self.timestep_s}")
+        if self.action_delay_s < 0:
+            raise ValueError(f"action_delay_s must be >= 0, got {self.action_delay_s}")
+
+
+@dataclass
+class EpisodeRecord:
+    """Per physics step i: the state at t[i] and the torque applied during [t[i], t[i]+dt)."""
+
+    t: np.ndarray  # (n,)
+    qpos: np.ndarray  # (n, nq)
+    qvel: np.ndarray  # (n, nv)
+    tau: np.ndarray  # (n, 10) applied leg torque (after clamp)
+    qd_leg: np.ndarray  # (n, 10) leg joint velocity at the same instant as tau
+    foot_touch_n: np.ndarray  # (n, 4) touch sensors, FOOT_POINTS order
+    command: np.ndarray  # (n, 3)
+    leg_qpos_index: np.ndarray  # (10,) where the leg joints sit in qpos
+
+    @property
+    def base_pos(self) -> np.ndarray:
+        return self.qpos[:, 0:3]
+
+    @property
+    def base_quat(self) -> np.ndarray:
+        return self.qpos[:, 3:7]
+
+    @property
+    def base_linvel(self) -> np.ndarray:
+        return self.qvel[:, 0:3]
+
+    @property
+    def q_leg(self) -> np.ndarray:
+        return self.qpos[:, self.leg_qpos_index]
+
+
+@dataclass
+class EpisodeResult:
+    controller: str
+    config: EpisodeConfig
+    record: EpisodeRecord
+    fell: bool
+    fall_reason: str | None
+    fall_time_s: float | None
+    error: str | None  # controller exception or non-finite output; the episode stopped there
+    diagnostics: dict
+    push_start_s: tuple[float | None, ...]
+    total_mass_kg: float
+
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
+
+    def save(self, path: str | Path) -> Path:
+        """Compressed .npz of the record and scalar outcome, written atomically."""
+        path = Path(path)
+        rec = self.record
+        arrays = {name: getattr(rec, name) for name in
+                  ("t", "qpos", "qvel", "tau", "qd_leg", "foot_touch_n", "command", "leg_qpos_index")}
+        meta = dict(controller=self.controller, fell=self.fell, fall_reason=self.fall_reason or "",
+                    fall_time_s=np.nan if self.fall_time_s is None else self.fall_time_s,
+                    error=self.error or "", total_mass_kg=self.total_mass_kg)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+        os.close(fd)
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays, **{f"meta_{k}": np.asarray(v) for k, v in meta.items()})
+        os.replace(tmp, path)
+        return path
+
+
+class Simulation:
+    """A BRUCE model and data with its indices, for one actuation mode."""
+
+    def __init__(self, timestep_s: float = 0.001):
+        self.model = load_model(timestep_s)
+        self.data = mujoco.MjData(self.model)
+        self.index = RobotIndex.of(self.model)
+
+    def configure(self, controller: Controller) -> None:
+        set_leg_actuation(self.model, controller.command_mode, controller.kp, controller.kd, self.index)
+
+    def reset(self, rng: np.random.Generator | None = None, joint_noise_rad: float = 0.0) -> None:
+        reset_to_nominal(self.model, self.data, self.index)
+        if joint_noise_rad > 0 and rng is not None:
+            self.data.qpos[self.index.leg_qpos] += rng.uniform(-joint_noise_rad, joint_noise_rad, 10)
+            mujoco.mj_forward(self.model, self.data)
+
+
+def tilt_angle(quat_wxyz: np.ndarray) -> float:
+    """Angle between the body z axis and world z."""
+    w, x, y, z = quat_wxyz
+    cos_tilt = 1.0 - 2.0 * (x * x + y * y)
+    return math.acos(max(-1.0, min(1.0, cos_tilt)))
+
+
+def non_foot_floor_contact(data: mujoco.MjData, index: RobotIndex) -> bool:
+    """A geom other than the four foot spheres touches the floor."""
+    n = data.ncon
+    if n == 0:
+        return False
+    geoms = data.contact.geom[:n]
+    with_floor = geoms == index.floor_geom
+    return bool((with_floor[:, 0] & index.non_foot_geom[geoms[:, 1]]).any()
+                or (with_floor[:, 1] & index.non_foot_geom[geoms[:, 0]]).any())
+
+
+def detect_fall(data: mujoco.MjData, index: RobotIndex, criteria: FallCriteria) -> str | None:
+    """Why the robot counts as fallen now, or None."""
+    if data.qpos[2] < criteria.min_base_height_m:
+        return "base too low"
+    if tilt_angle(data.qpos[3:7]) > criteria.max_tilt_rad:
+        return "tilt too large"
+    if non_foot_floor_contact(data, index):
+        return "non-foot body touched the floor"
+    return None
+
+
+def _observe(sim: Simulation, rng, noise: SensorNoise | None, last_cmd, command) -> Observation:
+    d, idx = sim.data, sim.index
+    sens = d.sensordata
+    q = d.qpos[idx.leg_qpos].copy()
+    qd = d.qvel[idx.leg_dof].copy()
+    quat = d.qpos[3:7].copy()
+    gyro = d.qvel[3:6].copy()
+    if noise is not None:
+        q += rng.normal(0.0, noise.q_rad, q.shape) if noise.q_rad else 0.0
+        qd += rng.normal(0.0, noise.qd_radps, qd.shape) if noise.qd_radps else 0.0
+        gyro += rng.normal(0.0, noise.gyro_radps, 3) if noise.gyro_radps else 0.0
+        if noise.quat:
+            quat += rng.normal(0.0, noise.quat, 4)
+            quat /= np.linalg.norm(quat)
+    privileged = Privileged(
+        base_pos_m=d.qpos[0:3].copy(),
+        base_linvel_mps=d.qvel[0:3].copy(),
+        foot_contact=sens[idx.sens_touch] > 1.0,
+        qpos=d.qpos.copy(),
+        qvel=d.qvel.copy(),
+    )
+    return Observation(t_s=d.time, q=q, qd=qd, base_quat_wxyz=quat, base_gyro=gyro,
+                       last_command=last_cmd.copy(), command=command, privileged=privileged)
+
+
+def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation | None = None) -> EpisodeResult:
+    """Run one episode from the nominal standing pose and record every physics step."""
+    sim = sim or Simulation(config.timestep_s)
+    if abs(sim.model.opt.timestep - config.timestep_s) > 1e-15:
+        raise ValueError("simulation timestep differs from config.timestep_s")
+    rng = np.random.default_rng(config.seed)
+    sim.configure(controller)
+    sim.reset(rng, config.init_joint_noise_rad)
+    m, d, idx = sim.model, sim.data, sim.index
+    dt = config.timestep_s
+
+    n_total = int(round(config.duration_s / dt))
+    ctrl_every = max(1, int(round(controller.control_period_s / dt)))
+    delay_steps = int(round(config.action_delay_s / dt))
+    fall_every = max(1, int(round(config.fall_check_period_s / dt)))
+    pushes = [PushApplier(p, idx.base_body) for p in config.pushes]
+
+    t_rec = np.empty(n_total)
+    qpos_rec = np.empty((n_total, m.nq))
+    qvel_rec = np.empty((n_total, m.nv))
+    sens_rec = np.empty((n_total, m.nsensordata))
+    cmd_rec = np.empty((n_total, 3))
+
+    command = config.command.at(0.0)
+    last_cmd = d.ctrl[idx.leg_act].copy() if controller.command_mode == "position" else np.zeros(10)
+    if controller.command_mode == "torque":
+        d.ctrl[idx.leg_act] = 0.0
+    pending: deque = deque()  # (apply_at_step, ctrl) for action delay
+    fell, fall_reason, fall_time, error = False, None, None, None
+    controller.reset(_observe(sim, rng, config.sensor_noise, last_cmd, command))
+
+    n = 0
+    for i in range(n_total):
+        if i % ctrl_every == 0:
+            command = config.command.at(d.time)
+            obs = _observe(sim, rng, config.sensor_noise, last_cmd, command)
+            try:
+                out = np.asarray(controller.act(obs), dtype=float)
+            except Exception as exc:  # a controller bug ends the episode, recorded, never a crash
+                error = f"{type(exc).__name__}: {exc}"
+                break
+            if out.shape != (10,) or not np.all(np.isfinite(out)):
+                error = f"controller returned {'non-finite values' if out.shape == (10,) else f'shape {out.shape}'}"
+                break
+            last_cmd = out
+            if delay_steps:
+                pending.append((i + delay_steps, out))
+            else:
+                d.ctrl[idx.leg_act] = out
+        while pending and pending[0][0] <= i:
+            d.ctrl[idx.leg_act] = pending.popleft()[1]
+        if pushes:
+            contact = foot_in_contact(d.sensordata[idx.sens_touch])
+            for p in pushes:
+                p.step(m, d, contact)
+        t_rec[i] = d.time
+        qpos_rec[i] = d.qpos
+        qvel_rec[i] = d.qvel
+        cmd_rec[i] = command
+        mujoco.mj_step(m, d)
+        sens_rec[i] = d.sensordata  # computed from the pre-step state: pairs with qpos_rec[i]
+        n = i + 1
+        if n % fall_every == 0:
+            if not np.isfinite(d.qacc).all():
+                error = "simulation diverged (non-finite accelerations)"
+                break
+            reason = None if fell else detect_fall(d, idx, config.fall)
+            if reason is not None:
+                fell, fall_reason, fall_time = True, reason, d.time
+                if config.stop_on_fall:
+                    break
+
+    record = EpisodeRecord(
+        t=t_rec[:n], qpos=qpos_rec[:n], qvel=qvel_rec[:n], tau=sens_rec[:n, idx.sens_tau].copy(),
+        qd_leg=sens_rec[:n, idx.sens_qd].copy(), foot_touch_n=sens_rec[:n, idx.sens_touch].copy(),
+        command=cmd_rec[:n], leg_qpos_index=idx.leg_qpos.copy(),
+    )
+    d.xfrc_applied[:] = 0.0
+    return EpisodeResult(
+        controller=controller.name, config=config, record=record, fell=fell, fall_reason=fall_reason,
+        fall_time_s=fall_time, error=error, diagnostics=dict(controller.diagnostics()),
+        push_start_s=tuple(p.start_s for p in pushes), total_mass_kg=float(m.body_subtreemass[0]),
+    )

@@ -1,0 +1,113 @@
+"""Episode metrics: plain functions over arrays, the only metric code in the project.
+
+Every controller's numbers come from :func:`episode_metrics` on the harness record, so
+they are comparable. Arrays have time as their first axis; ``dt_s`` is the physics step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+GRAVITY_MPS2 = 9.81
+
+
+def steady_window(t_s: np.ndarray, warmup_s: float) -> np.ndarray:
+    """Boolean mask of the samples after the warm-up."""
+    return np.asarray(t_s) >= warmup_s - 1e-9
+
+
+def yaw_from_quat(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Heading angle (rad) of each (w, x, y, z) quaternion, (n, 4) -> (n,)."""
+    w, x, y, z = np.moveaxis(np.asarray(quat_wxyz), -1, 0)
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def heading_velocity(linvel_world: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """World-frame base velocity expressed in the heading frame: (n, 3) -> (n, 2) (forward, lateral)."""
+    v = np.asarray(linvel_world)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=1)
+
+
+def mean_forward_speed(forward_velocity: np.ndarray) -> float:
+    """Mean forward speed (m/s) of the samples given (already windowed)."""
+    return float(np.mean(forward_velocity)) if len(forward_velocity) else math.nan
+
+
+def speed_tracking_error(speed_mean_mps: float, command_mps: float) -> float:
+    """Absolute difference between mean achieved and commanded speed (m/s)."""
+    return abs(speed_mean_mps - command_mps)
+
+
+def motor_power(tau: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """Instantaneous motor power sum_j |tau_j * qd_j| (W) per sample, (n, j) -> (n,)."""
+    return np.abs(np.asarray(tau) * np.asarray(qd)).sum(axis=1)
+
+
+def mean_motor_power(tau: np.ndarray, qd: np.ndarray) -> float:
+    """Mean of sum_j |tau_j qd_j| over the samples (W)."""
+    return float(motor_power(tau, qd).mean()) if len(tau) else math.nan
+
+
+def motor_energy(tau: np.ndarray, qd: np.ndarray, dt_s: float) -> float:
+    """Integral of sum_j |tau_j qd_j| dt over the samples (J)."""
+    return float(motor_power(tau, qd).sum() * dt_s)
+
+
+def cumulative_energy(tau: np.ndarray, qd: np.ndarray, dt_s: float) -> np.ndarray:
+    """Running motor energy (J) at each sample."""
+    return np.cumsum(motor_power(tau, qd)) * dt_s
+
+
+def body_height_stats(base_z: np.ndarray) -> tuple[float, float]:
+    """(mean, std) of the base height (m)."""
+    z = np.asarray(base_z)
+    return (float(z.mean()), float(z.std())) if len(z) else (math.nan, math.nan)
+
+
+def cost_of_transport(energy_j: float, mass_kg: float, distance_m: float) -> float:
+    """Dimensionless E / (m g d); NaN when the robot did not move forward."""
+    if not distance_m > 1e-6:
+        return math.nan
+    return energy_j / (mass_kg * GRAVITY_MPS2 * distance_m)
+
+
+def episode_length_s(t_s: np.ndarray, dt_s: float) -> float:
+    return float(len(t_s) * dt_s)
+
+
+def episode_metrics(
+    *, t_s, base_pos, base_quat, base_linvel, tau, qd, dt_s: float, mass_kg: float,
+    command_vx_mps: float, warmup_s: float,
+) -> dict:
+    """All summary metrics of one episode over the window after ``warmup_s``."""
+    win = steady_window(t_s, warmup_s)
+    v_heading = heading_velocity(base_linvel[win], yaw_from_quat(base_quat[win]))
+    speed = mean_forward_speed(v_heading[:, 0])
+    energy = motor_energy(tau[win], qd[win], dt_s)
+    height_mean, height_std = body_height_stats(base_pos[win, 2])
+    distance = speed * win.sum() * dt_s if win.any() else math.nan
+    return dict(
+        duration_s=episode_length_s(t_s, dt_s),
+        measured_s=float(win.sum() * dt_s),
+        speed_mean_mps=speed,
+        lateral_speed_mean_mps=mean_forward_speed(v_heading[:, 1]),
+        speed_error_mps=speed_tracking_error(speed, command_vx_mps),
+        power_mean_w=mean_motor_power(tau[win], qd[win]),
+        energy_j=energy,
+        body_height_mean_m=height_mean,
+        body_height_std_m=height_std,
+        cost_of_transport=cost_of_transport(energy, mass_kg, distance),
+    )
+
+
+def metrics_of(result, warmup_s: float) -> dict:
+    """:func:`episode_metrics` of a :class:`sim.harness.EpisodeResult`."""
+    rec = result.record
+    return episode_metrics(
+        t_s=rec.t, base_pos=rec.base_pos, base_quat=rec.base_quat, base_linvel=rec.base_linvel,
+        tau=rec.tau, qd=rec.qd_leg, dt_s=result.config.timestep_s, mass_kg=result.total_mass_kg,
+        command_vx_mps=float(rec.command[0, 0]) if len(rec.command) else math.nan, warmup_s=warmup_s,
+    )
