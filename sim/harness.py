@@ -168,32 +168,28 @@ class Simulation:
             mujoco.mj_forward(self.model, self.data)
 
 
-def tilt_angle(quat_wxyz: np.ndarray) -> float:
-    """Angle between the body z axis and world z."""
-    w, x, y, z = quat_wxyz
-    cos_tilt = 1.0 - 2.0 * (x * x + y * y)
-    return math.acos(max(-1.0, min(1.0, cos_tilt)))
+def fall_flags(base_height_m, cos_tilt, floor_contacts, criteria: FallCriteria):
+    """Vectorized fall test, shared with the training environment: (base too low, tilt too
+    large, a non-foot link on the floor), each (...,) bool. ``floor_contacts`` (..., 9) are
+    the model's floor-contact sensors of the non-foot links."""
+    low = np.asarray(base_height_m) < criteria.min_base_height_m
+    tilted = np.asarray(cos_tilt) < math.cos(criteria.max_tilt_rad)
+    touching = (np.asarray(floor_contacts) > 0).any(axis=-1)
+    return low, tilted, touching
 
 
-def non_foot_floor_contact(data: mujoco.MjData, index: RobotIndex) -> bool:
-    """A geom other than the four foot spheres touches the floor."""
-    n = data.ncon
-    if n == 0:
-        return False
-    geoms = data.contact.geom[:n]
-    with_floor = geoms == index.floor_geom
-    return bool((with_floor[:, 0] & index.non_foot_geom[geoms[:, 1]]).any()
-                or (with_floor[:, 1] & index.non_foot_geom[geoms[:, 0]]).any())
+def cos_tilt(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Cosine of the angle between the body z axis and world z, (..., 4) -> (...)."""
+    q = np.asarray(quat_wxyz)
+    return 1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2)
 
 
 def detect_fall(data: mujoco.MjData, index: RobotIndex, criteria: FallCriteria) -> str | None:
     """Why the robot counts as fallen now, or None."""
-    if data.qpos[2] < criteria.min_base_height_m:
-        return "base too low"
-    if tilt_angle(data.qpos[3:7]) > criteria.max_tilt_rad:
-        return "tilt too large"
-    if non_foot_floor_contact(data, index):
-        return "non-foot body touched the floor"
+    flags = fall_flags(data.qpos[2], cos_tilt(data.qpos[3:7]), data.sensordata[index.sens_floor_contact], criteria)
+    for flag, reason in zip(flags, ("base too low", "tilt too large", "non-foot body touched the floor")):
+        if flag:
+            return reason
     return None
 
 

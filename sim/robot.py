@@ -67,7 +67,6 @@ class RobotIndex:
     arm_act: np.ndarray  # (6,)
     foot_geoms: np.ndarray  # (4,) in FOOT_POINTS order
     foot_sites: np.ndarray  # (4,)
-    non_foot_geom: np.ndarray  # (ngeom,) bool: True for geoms that must not touch the floor
     floor_geom: int
     base_body: int
     sens_quat: slice
@@ -78,6 +77,10 @@ class RobotIndex:
     sens_tau: slice
     sens_qd: slice
     sens_touch: slice
+    sens_foot_pos: slice  # (12,) world positions of the 4 foot points
+    sens_foot_vel: slice  # (12,) world linear velocities of the 4 foot points
+    sens_floor_contact: slice  # (9,) contact counts floor vs non-foot links
+    sens_self_contact: slice  # (1,) contact count right leg vs left leg
 
     @staticmethod
     def of(model: mujoco.MjModel) -> "RobotIndex":
@@ -97,9 +100,6 @@ class RobotIndex:
 
         foot_geoms = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FOOT_POINTS])
         floor_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-        non_foot_geom = np.ones(model.ngeom, dtype=bool)
-        non_foot_geom[foot_geoms] = False
-        non_foot_geom[floor_geom] = False
         return RobotIndex(
             leg_qpos=np.array([model.jnt_qposadr[jid(n)] for n in LEG_JOINTS]),
             leg_dof=np.array([model.jnt_dofadr[jid(n)] for n in LEG_JOINTS]),
@@ -108,7 +108,6 @@ class RobotIndex:
             arm_act=np.array([aid(n) for n in ARM_JOINTS]),
             foot_geoms=foot_geoms,
             foot_sites=np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in FOOT_POINTS]),
-            non_foot_geom=non_foot_geom,
             floor_geom=floor_geom,
             base_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "base_link"),
             sens_quat=sensor_slice("base_quat", 1),
@@ -119,6 +118,10 @@ class RobotIndex:
             sens_tau=sensor_slice("tau_hip_yaw_r", 10),
             sens_qd=sensor_slice("qd_hip_yaw_r", 10),
             sens_touch=sensor_slice("touch_toe_r", 4),
+            sens_foot_pos=sensor_slice("pos_toe_r", 4),
+            sens_foot_vel=sensor_slice("vel_toe_r", 4),
+            sens_floor_contact=sensor_slice("floor_torso", 9),
+            sens_self_contact=sensor_slice("legs_touch", 1),
         )
 
 

@@ -100,3 +100,18 @@ def test_every_registered_controller_runs_through_the_harness():
     for name in available():
         result = run_episode(make(name), EpisodeConfig(duration_s=0.3), sim)
         assert len(result.record.t) > 0, name
+
+
+def test_a_link_on_the_floor_counts_as_fall():
+    import mujoco
+
+    from sim.harness import FallCriteria, detect_fall
+
+    sim = Simulation()
+    sim.reset()
+    d = sim.data
+    d.qpos[2] = 0.15  # kneeling: shanks on the floor, base above the (lowered) height limit
+    d.qpos[sim.index.leg_qpos[[2, 7]]] = 1.2
+    d.qpos[sim.index.leg_qpos[[3, 8]]] = -2.4
+    mujoco.mj_forward(sim.model, d)
+    assert detect_fall(d, sim.index, FallCriteria(min_base_height_m=0.1)) == "non-foot body touched the floor"

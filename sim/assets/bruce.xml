@@ -218,5 +218,24 @@
     <touch name="touch_heel_r" site="heel_r"/>
     <touch name="touch_toe_l" site="toe_l"/>
     <touch name="touch_heel_l" site="heel_l"/>
+    <framepos name="pos_toe_r" objtype="site" objname="toe_r"/>
+    <framepos name="pos_heel_r" objtype="site" objname="heel_r"/>
+    <framepos name="pos_toe_l" objtype="site" objname="toe_l"/>
+    <framepos name="pos_heel_l" objtype="site" objname="heel_l"/>
+    <framelinvel name="vel_toe_r" objtype="site" objname="toe_r"/>
+    <framelinvel name="vel_heel_r" objtype="site" objname="heel_r"/>
+    <framelinvel name="vel_toe_l" objtype="site" objname="toe_l"/>
+    <framelinvel name="vel_heel_l" objtype="site" objname="heel_l"/>
+    <!-- contact counts: a link other than the foot spheres on the floor (fall), and the legs touching each other -->
+    <contact name="floor_torso" geom1="floor" geom2="torso" data="found" reduce="netforce"/>
+    <contact name="floor_thigh_r" geom1="floor" geom2="thigh_r" data="found" reduce="netforce"/>
+    <contact name="floor_shank_r" geom1="floor" geom2="shank_r" data="found" reduce="netforce"/>
+    <contact name="floor_thigh_l" geom1="floor" geom2="thigh_l" data="found" reduce="netforce"/>
+    <contact name="floor_shank_l" geom1="floor" geom2="shank_l" data="found" reduce="netforce"/>
+    <contact name="floor_upper_arm_r" geom1="floor" geom2="upper_arm_r" data="found" reduce="netforce"/>
+    <contact name="floor_forearm_r" geom1="floor" geom2="forearm_r" data="found" reduce="netforce"/>
+    <contact name="floor_upper_arm_l" geom1="floor" geom2="upper_arm_l" data="found" reduce="netforce"/>
+    <contact name="floor_forearm_l" geom1="floor" geom2="forearm_l" data="found" reduce="netforce"/>
+    <contact name="legs_touch" subtree1="hip_pitch_link_r" subtree2="hip_pitch_link_l" data="found" reduce="netforce"/>
   </sensor>
 </mujoco>
