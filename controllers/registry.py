@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Callable
 
 from sim.controller import Controller
@@ -47,6 +48,13 @@ def _register_builtins() -> None:
 
     register("stand", basic.StandController)
     register("zero", basic.ZeroTorqueController)
+    for name in ("ppo", "eco", "policy"):
+        register_lazy(name, "controllers.eco_policy.policy")
+    checkpoints = Path(__file__).resolve().parent / "eco_policy" / "checkpoints"
+    if checkpoints.is_dir():
+        for folder in checkpoints.iterdir():
+            if folder.is_dir() and any(folder.glob("**/checkpoint.pt")):
+                register_lazy(folder.name, "controllers.eco_policy.policy")
 
 
 _register_builtins()

@@ -71,6 +71,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     for name in args.controller_names:
         if name not in known:
             raise UsageError(f"unknown controller {name!r}; available: {', '.join(known)} (fix --controllers)")
+    for name in args.controller_names:
+        try:
+            registry.make(name)
+        except Exception as exc:  # e.g. a missing or corrupt checkpoint
+            raise UsageError(f"controller {name!r} cannot be created: {exc}")
     args.speed_list = _float_list(args.speeds, "speeds")
     if any(abs(v) > 1.0 for v in args.speed_list):
         raise UsageError(f"--speeds {args.speeds}: BRUCE walks at |v| <= 1.0 m/s; give speeds in m/s")

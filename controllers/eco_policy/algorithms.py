@@ -1,0 +1,261 @@
+"""PPO and the constrained methods built on it: ECO (PPO-Lagrangian), P3O, IPO, CRPO.
+
+All share one clipped-surrogate PPO update; they differ only in how the reward surrogate,
+the energy-cost surrogate and the mirror loss are combined (:meth:`ConstrainedPPO.policy_loss`)
+and in what they update between iterations (the Lagrange multipliers for ECO).
+
+Units: the energy constraint is on the mean per-policy-step cost sum_j |tau_j qd_j| (W),
+J_E <= b_E. The paper's threshold "60 J" per 24 s episode is b_E = 60 / 24 = 2.5 W; the
+ECO authors' "6000" is the undiscounted episode sum of the per-step cost over 2400 steps,
+the same constraint. The mirror constraint is on the batch mean of
+||sg(mu(s)) - Psi_a(mu(Psi_o(s)))||^2 <= b_M (0.05).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+ALGORITHMS = ("ppo", "eco", "p3o", "ipo", "crpo")
+
+
+def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_values: torch.Tensor,
+        gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Generalized advantage estimation over (T, N) arrays; returns (advantages, returns).
+
+    ``dones[t]`` marks that the episode ended after step t (no bootstrap across it).
+    With ``values = 0`` and ``lam = 1`` the returns are Monte Carlo discounted returns,
+    truncated at the end of the rollout: that is how cost returns are estimated."""
+    steps = rewards.shape[0]
+    advantages = torch.zeros_like(rewards)
+    next_adv = torch.zeros_like(last_values)
+    next_value = last_values
+    for t in reversed(range(steps)):
+        not_done = 1.0 - dones[t].float()
+        delta = rewards[t] + gamma * next_value * not_done - values[t]
+        next_adv = delta + gamma * lam * not_done * next_adv
+        advantages[t] = next_adv
+        next_value = values[t]
+    return advantages, advantages + values
+
+
+@dataclass(frozen=True)
+class AlgoConfig:
+    algo: str = "eco"
+    learning_rate: float = 1e-3
+    schedule: str = "adaptive"
+    """"adaptive": lr x/÷ 1.5 to keep the KL near desired_kl (clamped to [1e-5, 1e-2]); "fixed"."""
+    desired_kl: float = 0.01
+    num_epochs: int = 2
+    num_minibatches: int = 4
+    clip: float = 0.2  # ratio clipped to [0.8, 1.2]
+    value_clip: float = 0.2
+    value_coef: float = 1.0
+    entropy_coef: float = 0.001
+    max_grad_norm: float = 1.0
+    gamma: float = 0.994
+    lam: float = 0.95
+    cost_gamma: float = 0.90
+    cost_critic: bool = False
+    cost_lam: float = 0.95
+    normalize_advantages: bool = True
+    """Standardize reward advantages (rsl_rl); cost advantages are only centred, in their
+    own units (W), as in OmniSafe's PPO-Lagrangian."""
+    energy_limit_w: float = 2.5
+    mirror_limit: float = 0.05
+    use_energy_constraint: bool = True
+    use_mirror: bool = True
+    lambda_lr: float = 1e-3
+    lambda_init: float = 0.0
+    mirror_weight: float = 0.1  # PPO baseline's fixed mirror-loss weight
+    p3o_kappa: float = 1.0
+    ipo_kappa: tuple = (10.0, 1.0)  # (energy, mirror)
+    ipo_max_penalty: float = 100.0
+    init_std: float = 1.0
+    learn_std: bool = True
+    actor_hidden: tuple = (512, 256, 128)
+    critic_hidden: tuple = (768, 256, 128)
+
+    def __post_init__(self):
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"unknown algorithm {self.algo!r}; choose from {', '.join(ALGORITHMS)}")
+
+
+@dataclass
+class Batch:
+    """One iteration's flattened samples (B = T * N)."""
+
+    obs: torch.Tensor  # (B, num_obs)
+    critic_obs: torch.Tensor  # (B, num_critic_obs)
+    actions: torch.Tensor  # (B, A)
+    log_prob: torch.Tensor  # (B,)
+    values: torch.Tensor  # (B,)
+    returns: torch.Tensor  # (B,)
+    advantages: torch.Tensor  # (B,)
+    cost_advantages: torch.Tensor  # (B,) energy
+    cost_values: torch.Tensor | None = None  # (B,) with a cost critic
+    cost_returns: torch.Tensor | None = None
+
+
+class ConstrainedPPO:
+    """PPO with an energy constraint and a mirror constraint, combined by ``algo``."""
+
+    def __init__(self, policy, config: AlgoConfig, mirror_obs=None, mirror_action=None):
+        self.policy, self.cfg = policy, config
+        self.mirror_obs, self.mirror_action = mirror_obs, mirror_action
+        self.optimizer = torch.optim.Adam([p for p in policy.parameters() if p.requires_grad], lr=config.learning_rate)
+        self.learning_rate = config.learning_rate
+        # one multiplier per constraint: [energy, mirror]
+        self.lambdas = torch.full((2,), float(config.lambda_init), requires_grad=True)
+        self.lambda_optimizer = torch.optim.Adam([self.lambdas], lr=config.lambda_lr)
+        self.crpo_target = "reward"
+
+    # ------------------------------------------------------------ constraint bookkeeping
+    def update_multipliers(self, energy_cost_w: float, mirror_cost: float) -> None:
+        """Between iterations: ECO's Lagrange multipliers (Adam, projected to >= 0)."""
+        if self.cfg.algo != "eco":
+            return
+        violation = torch.tensor([energy_cost_w - self.cfg.energy_limit_w, mirror_cost - self.cfg.mirror_limit])
+        active = torch.tensor([float(self.cfg.use_energy_constraint), float(self.cfg.use_mirror)])
+        self.lambda_optimizer.zero_grad()
+        loss = -(self.lambdas * violation * active).sum()
+        loss.backward()
+        self.lambda_optimizer.step()
+        with torch.no_grad():
+            self.lambdas.clamp_(min=0.0)
+            self.lambdas.mul_(active)
+
+    def mirror_loss(self, obs: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
+        if not self.cfg.use_mirror or self.mirror_obs is None:
+            return mean.new_zeros(())
+        mirrored = self.mirror_action(self.policy.action_mean(self.mirror_obs(obs)))
+        return ((mean.detach() - mirrored) ** 2).sum(-1).mean()
+
+    def policy_loss(self, surr_reward, surr_energy, mirror, energy_cost_w, mirror_cost):
+        """Combine the reward surrogate (to maximize), the energy-cost surrogate and the
+        mirror loss (to minimize) into the loss each method minimizes."""
+        cfg, algo = self.cfg, self.cfg.algo
+        use_e, use_m = cfg.use_energy_constraint, cfg.use_mirror
+        zero = surr_reward.new_zeros(())
+        surr_energy = surr_energy if use_e else zero
+        if algo == "ppo":
+            return -surr_reward + cfg.mirror_weight * mirror
+        if algo == "eco":
+            lam_e, lam_m = (float(x) for x in self.lambdas.detach())
+            return (-surr_reward + lam_e * surr_energy + lam_m * mirror) / (1.0 + lam_e + lam_m)
+        if algo == "p3o":
+            k = cfg.p3o_kappa
+            loss = -surr_reward
+            if use_e:
+                loss = loss + k * torch.relu(surr_energy + (energy_cost_w - cfg.energy_limit_w))
+            if use_m:
+                loss = loss + k * torch.relu(mirror - cfg.mirror_limit)
+            return loss
+        if algo == "ipo":
+            def weight(kappa, cost, limit):
+                slack = limit - cost
+                return cfg.ipo_max_penalty if slack <= kappa / cfg.ipo_max_penalty else kappa / slack
+            w_e = weight(cfg.ipo_kappa[0], energy_cost_w, cfg.energy_limit_w) if use_e else 0.0
+            w_m = weight(cfg.ipo_kappa[1], mirror_cost, cfg.mirror_limit) if use_m else 0.0
+            return -surr_reward + w_e * surr_energy + w_m * mirror
+        if algo == "crpo":
+            if self.crpo_target == "energy":
+                return surr_energy
+            if self.crpo_target == "mirror":
+                return mirror
+            return -surr_reward
+        raise AssertionError(algo)
+
+    def choose_crpo_target(self, energy_cost_w: float, mirror_cost: float) -> None:
+        """CRPO: optimize a violated constraint alone (energy first), else the reward."""
+        cfg = self.cfg
+        if cfg.use_energy_constraint and energy_cost_w > cfg.energy_limit_w:
+            self.crpo_target = "energy"
+        elif cfg.use_mirror and mirror_cost > cfg.mirror_limit:
+            self.crpo_target = "mirror"
+        else:
+            self.crpo_target = "reward"
+
+    # ------------------------------------------------------------ the PPO update
+    def update(self, batch: Batch, energy_cost_w: float, mirror_cost: float, generator=None) -> dict:
+        """Run the epochs of minibatch updates; ``energy_cost_w`` / ``mirror_cost`` are this
+        iteration's estimates of the constrained quantities (before the update)."""
+        cfg = self.cfg
+        self.update_multipliers(energy_cost_w, mirror_cost)
+        if cfg.algo == "crpo":
+            self.choose_crpo_target(energy_cost_w, mirror_cost)
+        adv, cadv = batch.advantages, batch.cost_advantages
+        if cfg.normalize_advantages:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        cadv = cadv - cadv.mean()
+        size = adv.shape[0]
+        mb = max(1, size // cfg.num_minibatches)
+        stats = {k: 0.0 for k in ("loss_policy", "loss_value", "entropy", "approx_kl", "clip_fraction", "mirror_loss")}
+        updates = 0
+        for _ in range(cfg.num_epochs):
+            perm = torch.randperm(size, generator=generator)
+            for start in range(0, size - mb + 1, mb):
+                i = perm[start : start + mb]
+                dist = self.policy.distribution(batch.obs[i])
+                log_prob = dist.log_prob(batch.actions[i]).sum(-1)
+                log_ratio = log_prob - batch.log_prob[i]
+                ratio = log_ratio.exp()
+                clipped = ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip)
+                surr_r = torch.min(ratio * adv[i], clipped * adv[i]).mean()
+                surr_c = torch.max(ratio * cadv[i], clipped * cadv[i]).mean()
+                mirror = self.mirror_loss(batch.obs[i], dist.mean)
+                loss_pi = self.policy_loss(surr_r, surr_c, mirror, energy_cost_w, mirror_cost)
+
+                value = self.policy.value(batch.critic_obs[i])
+                v_clipped = batch.values[i] + (value - batch.values[i]).clamp(-cfg.value_clip, cfg.value_clip)
+                loss_v = torch.max((value - batch.returns[i]) ** 2, (v_clipped - batch.returns[i]) ** 2).mean()
+                if batch.cost_returns is not None and len(self.policy.cost_critics):
+                    cost_value = self.policy.cost_values(batch.critic_obs[i])[0]
+                    loss_v = loss_v + ((cost_value - batch.cost_returns[i]) ** 2).mean()
+                entropy = dist.entropy().sum(-1).mean()
+                loss = loss_pi + cfg.value_coef * loss_v - cfg.entropy_coef * entropy
+
+                self.optimizer.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+                self.optimizer.step()
+
+                with torch.no_grad():
+                    kl = ((ratio - 1.0) - log_ratio).mean().item()
+                    if cfg.schedule == "adaptive":
+                        if kl > 2.0 * cfg.desired_kl:
+                            self.learning_rate = max(1e-5, self.learning_rate / 1.5)
+                        elif 0.0 < kl < 0.5 * cfg.desired_kl:
+                            self.learning_rate = min(1e-2, self.learning_rate * 1.5)
+                        for g in self.optimizer.param_groups:
+                            g["lr"] = self.learning_rate
+                    stats["loss_policy"] += loss_pi.item()
+                    stats["loss_value"] += loss_v.item()
+                    stats["entropy"] += entropy.item()
+                    stats["approx_kl"] += kl
+                    stats["clip_fraction"] += ((ratio - 1.0).abs() > cfg.clip).float().mean().item()
+                    stats["mirror_loss"] += float(mirror)
+                updates += 1
+        stats = {k: v / max(updates, 1) for k, v in stats.items()}
+        ret_var = batch.returns.var()
+        stats["explained_variance"] = float(1.0 - (batch.returns - batch.values).var() / (ret_var + 1e-8))
+        stats["learning_rate"] = self.learning_rate
+        stats["lambda_energy"], stats["lambda_mirror"] = (float(x) for x in self.lambdas.detach())
+        stats["crpo_target"] = self.crpo_target
+        return stats
+
+    def state_dict(self) -> dict:
+        return {"optimizer": self.optimizer.state_dict(), "lambdas": self.lambdas.detach().clone(),
+                "lambda_optimizer": self.lambda_optimizer.state_dict(), "learning_rate": self.learning_rate,
+                "crpo_target": self.crpo_target}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.optimizer.load_state_dict(state["optimizer"])
+        with torch.no_grad():
+            self.lambdas.copy_(state["lambdas"])
+        self.lambda_optimizer.load_state_dict(state["lambda_optimizer"])
+        self.learning_rate = state["learning_rate"]
+        self.crpo_target = state["crpo_target"]
+        for g in self.optimizer.param_groups:
+            g["lr"] = self.learning_rate

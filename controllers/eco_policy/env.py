@@ -1,0 +1,487 @@
+"""Vectorized BRUCE training environment: N robots stepped together by ``mujoco.rollout``.
+
+Same model file, same leg actuators (PD law and +-10.5 Nm clamp inside MuJoCo), same
+fall test as the harness (:func:`sim.harness.fall_flags`); policy at 100 Hz, physics at
+``physics_dt_s`` (1 ms as in the paper; 2 ms trains ~1.5x faster, see TRAINING_PROBE.md).
+Observations, rewards and costs are numpy over the env axis; no Python loop over envs
+except at resets (domain randomization of that env's model).
+
+Time-outs (24 s) are reported separately from falls so the learner can bootstrap them.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from controllers.eco_policy import rewards as R
+from controllers.eco_policy import spec
+from sim.harness import FallCriteria, cos_tilt, fall_flags
+from sim.robot import (
+    KD_LEG, KP_LEG, LEG_JOINT_KINDS, NOMINAL_ARM_Q, NOMINAL_LEG_Q, RobotIndex, load_model, nominal_qpos,
+    set_leg_actuation,
+)
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL
+PUSH_CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+
+
+@dataclass(frozen=True)
+class Randomization:
+    """The paper's domain randomization table; each term can be switched off (None)."""
+
+    payload_kg: tuple | None = (-0.5, 0.5)
+    com_shift_m: tuple | None = (-0.05, 0.05)
+    floor_friction: tuple | None = (0.1, 2.0)
+    restitution: tuple | None = (0.0, 0.5)
+    """MuJoCo has soft contacts: modelled as contact damping ratio 1 - restitution."""
+    motor_strength: tuple | None = (0.9, 1.1)
+    joint_friction_nm: tuple | None = (0.02, 0.05)
+    """The paper's "joint friction [0.02, 0.05]", read as friction loss in Nm."""
+    armature_add: tuple | None = (0.0, 0.01)
+    action_delay_s: tuple | None = (0.0, 0.01)
+    kp_factor: tuple | None = (0.9, 1.1)
+    kd_factor: tuple | None = (0.9, 1.1)
+    init_euler_rad: float = 0.1
+
+    @staticmethod
+    def off() -> "Randomization":
+        return Randomization(None, None, None, None, None, None, None, None, None, None, 0.0)
+
+    @property
+    def needs_model_copies(self) -> bool:
+        return any(v is not None for v in (self.payload_kg, self.com_shift_m, self.floor_friction, self.restitution,
+                                           self.motor_strength, self.joint_friction_nm, self.armature_add,
+                                           self.kp_factor, self.kd_factor))
+
+
+@dataclass(frozen=True)
+class Perturbations:
+    """Training pushes (paper): forces every 2 s for 0.001 s up to 100 N per axis;
+    base velocity impulses every 4 s up to 0.2 m/s and 0.4 rad/s."""
+
+    push_interval_s: float | None = 2.0
+    push_force_n: float = 100.0
+    push_torque_nm: float = 0.0
+    push_duration_s: float = 0.001
+    impulse_interval_s: float | None = 4.0
+    impulse_lin_mps: float = 0.2
+    impulse_ang_radps: float = 0.4
+
+    @staticmethod
+    def off() -> "Perturbations":
+        return Perturbations(push_interval_s=None, impulse_interval_s=None)
+
+
+@dataclass(frozen=True)
+class ObsNoise:
+    """Gaussian (1 sigma) observation noise (paper's table) and a per-episode roll/pitch bias."""
+
+    q_rad: float = 0.03
+    qd_radps: float = 0.6
+    ang_vel_radps: float = 0.06
+    euler_rad: float = 0.018
+    euler_bias_rad: float = 0.1
+
+    @staticmethod
+    def off() -> "ObsNoise":
+        return ObsNoise(0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    num_envs: int = 1024
+    physics_dt_s: float = 0.002
+    policy_dt_s: float = 0.01
+    episode_length_s: float = 24.0
+    command_vx_mps: tuple = (0.1, 0.1)
+    command_vy_mps: tuple = (0.0, 0.0)
+    command_yaw_radps: tuple = (0.0, 0.0)
+    reward_set: str = "paper"
+    reward_scales_override: tuple = ()
+    """(name, scale) pairs added to / replacing the reward set's scales (e.g. ("energy", -0.01))."""
+    obs_frames: int = 15
+    critic_frames: int = 3
+    action_clip: float = 18.0
+    obs_clip: float = 18.0
+    stepping_amplitude: tuple = (0.3, -0.6, 0.3)
+    """Swing offsets (hip pitch, knee, ankle) of the optional clock-driven reference."""
+    randomization: Randomization = field(default_factory=Randomization)
+    perturbations: Perturbations = field(default_factory=Perturbations)
+    noise: ObsNoise = field(default_factory=ObsNoise)
+    fall: FallCriteria = field(default_factory=FallCriteria)
+    nthread: int = 2
+
+    def __post_init__(self):
+        ratio = self.policy_dt_s / self.physics_dt_s
+        if self.num_envs < 1 or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError("num_envs >= 1 and policy_dt_s a multiple of physics_dt_s are required")
+        if self.reward_set not in R.REWARD_SETS:
+            raise ValueError(f"unknown reward set {self.reward_set!r}; choose from {sorted(R.REWARD_SETS)}")
+
+    @property
+    def substeps(self) -> int:
+        return int(round(self.policy_dt_s / self.physics_dt_s))
+
+    @property
+    def episode_steps(self) -> int:
+        return int(round(self.episode_length_s / self.policy_dt_s))
+
+    def reward_scales(self) -> dict:
+        scales = dict(R.REWARD_SETS[self.reward_set].scales)
+        scales.update(dict(self.reward_scales_override))
+        return scales
+
+
+def quat_to_rpy(q: np.ndarray) -> np.ndarray:
+    """(N, 4) w-x-y-z -> (N, 3) roll, pitch, yaw."""
+    w, x, y, z = q.T
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
+def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate world vectors (N, 3) into the body frames of quaternions (N, 4)."""
+    w, u = q[:, :1], -q[:, 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def rpy_to_quat(rpy: np.ndarray) -> np.ndarray:
+    cr, sr = np.cos(rpy[:, 0] / 2), np.sin(rpy[:, 0] / 2)
+    cp, sp = np.cos(rpy[:, 1] / 2), np.sin(rpy[:, 1] / 2)
+    cy, sy = np.cos(rpy[:, 2] / 2), np.sin(rpy[:, 2] / 2)
+    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=1)
+
+
+class BruceVecEnv:
+    """N BRUCE environments. ``step(actions)`` advances all by one policy step."""
+
+    def __init__(self, config: EnvConfig, seed: int = 0):
+        self.cfg = config
+        self.rng = np.random.default_rng(seed)
+        self.model = load_model(config.physics_dt_s)
+        self.index = idx = RobotIndex.of(self.model)
+        set_leg_actuation(self.model, "position", index=idx)
+        n = config.num_envs
+        self.num_envs = n
+        self.models = ([copy.copy(self.model) for _ in range(n)] if config.randomization.needs_model_copies
+                       else [self.model] * n)
+        self.datas = [mujoco.MjData(self.model) for _ in range(config.nthread)]
+        self._rollout = rollout.Rollout(nthread=config.nthread)
+        self.nstate = mujoco.mj_stateSize(self.model, STATE_SPEC)
+        nq, nv = self.model.nq, self.model.nv
+        self.sl_qpos = slice(1, 1 + nq)
+        self.sl_qvel = slice(1 + nq, 1 + nq + nv)
+        self.base_body = idx.base_body
+        self.scales = config.reward_scales()
+        self.only_positive = R.REWARD_SETS[config.reward_set].only_positive
+        self.reference_scale = 0.0
+        """Weight of the clock-driven stepping reference added to the joint targets (0 = off)."""
+
+        data = mujoco.MjData(self.model)
+        data.qpos[:] = nominal_qpos(self.model, idx)
+        mujoco.mj_forward(self.model, data)
+        self.nominal_state = np.empty(self.nstate)
+        mujoco.mj_getState(self.model, data, self.nominal_state, STATE_SPEC)
+        self.state = np.tile(self.nominal_state, (n, 1))
+        self.arm_ctrl = NOMINAL_ARM_Q
+        self.yaw_roll = np.array([i for i, k in enumerate(LEG_JOINT_KINDS * 2) if k in ("hip_yaw", "hip_roll")])
+
+        self.episode_step = np.zeros(n, dtype=np.int64)
+        self.global_step = 0
+        self.commands = np.zeros((n, 3))
+        self.actions = np.zeros((n, 10))
+        self.actions_prev = np.zeros((n, 10))
+        self.actions_prev2 = np.zeros((n, 10))
+        self.targets = np.tile(NOMINAL_LEG_Q, (n, 1))
+        self.delay_substeps = np.zeros(n, dtype=np.int64)
+        self.euler_bias = np.zeros((n, 2))
+        self.air_time = np.zeros((n, 2))
+        self.contact_prev = np.ones((n, 2), dtype=bool)
+        self.qd_prev = np.zeros((n, 10))
+        self.vel_prev = np.zeros((n, 3))
+        self.push_force = np.zeros((n, 3))
+        self.push_torque = np.zeros((n, 3))
+        self.friction = np.ones(n)
+        self.mass = np.full(n, float(self.model.body_subtreemass[0]))
+        self.obs_hist = np.zeros((n, config.obs_frames, spec.OBS_FRAME), dtype=np.float32)
+        self.critic_hist = np.zeros((n, config.critic_frames, spec.CRITIC_FRAME), dtype=np.float32)
+        self._last_sensors = None
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def num_obs(self) -> int:
+        return self.cfg.obs_frames * spec.OBS_FRAME
+
+    @property
+    def num_critic_obs(self) -> int:
+        return self.cfg.critic_frames * spec.CRITIC_FRAME
+
+    # ------------------------------------------------------------------ resets
+    def reset(self) -> tuple[np.ndarray, np.ndarray]:
+        self._reset_envs(np.arange(self.num_envs))
+        return self._observe(np.arange(self.num_envs), fill_history=True)
+
+    def _randomize_model(self, i: int) -> None:
+        dr, m, base = self.cfg.randomization, self.models[i], self.model
+        u = lambda r, size=None: self.rng.uniform(r[0], r[1], size)
+        b, idx = self.base_body, self.index
+        if dr.payload_kg is not None:
+            m.body_mass[b] = base.body_mass[b] + u(dr.payload_kg)
+            m.body_inertia[b] = base.body_inertia[b] * m.body_mass[b] / base.body_mass[b]
+        if dr.com_shift_m is not None:
+            m.body_ipos[b] = base.body_ipos[b] + u(dr.com_shift_m, 3)
+        if dr.floor_friction is not None:
+            f = u(dr.floor_friction)
+            m.geom_friction[[idx.floor_geom, *idx.foot_geoms], 0] = f
+            self.friction[i] = f
+        if dr.restitution is not None:
+            m.geom_solref[[idx.floor_geom, *idx.foot_geoms], 1] = 1.0 - u(dr.restitution)
+        if dr.joint_friction_nm is not None:
+            m.dof_frictionloss[idx.leg_dof] = u(dr.joint_friction_nm, 10)
+        if dr.armature_add is not None:
+            m.dof_armature[idx.leg_dof] = base.dof_armature[idx.leg_dof] + u(dr.armature_add, 10)
+        strength = u(dr.motor_strength) if dr.motor_strength is not None else 1.0
+        kp = KP_LEG * strength * (u(dr.kp_factor) if dr.kp_factor is not None else 1.0)
+        kd = KD_LEG * strength * (u(dr.kd_factor) if dr.kd_factor is not None else 1.0)
+        set_leg_actuation(m, "position", kp, kd, idx)
+        self.mass[i] = float(m.body_mass.sum())
+
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        if len(ids) == 0:
+            return
+        cfg, k = self.cfg, len(ids)
+        if cfg.randomization.needs_model_copies:
+            for i in ids:
+                self._randomize_model(int(i))
+        state = np.tile(self.nominal_state, (k, 1))
+        if cfg.randomization.init_euler_rad > 0:
+            rpy = self.rng.uniform(-cfg.randomization.init_euler_rad, cfg.randomization.init_euler_rad, (k, 3))
+            state[:, self.sl_qpos.start + 3 : self.sl_qpos.start + 7] = rpy_to_quat(rpy)
+        state[:, 0] = 0.0
+        self.state[ids] = state
+        self.commands[ids] = np.stack([self.rng.uniform(*cfg.command_vx_mps, k), self.rng.uniform(*cfg.command_vy_mps, k),
+                                       self.rng.uniform(*cfg.command_yaw_radps, k)], axis=1)
+        self.episode_step[ids] = 0
+        for buf in (self.actions, self.actions_prev, self.actions_prev2, self.air_time, self.qd_prev, self.vel_prev,
+                    self.push_force, self.push_torque):
+            buf[ids] = 0.0
+        self.targets[ids] = NOMINAL_LEG_Q
+        self.contact_prev[ids] = True
+        delay = cfg.randomization.action_delay_s
+        self.delay_substeps[ids] = (np.floor(self.rng.uniform(delay[0], delay[1] + 1e-9, k) / cfg.physics_dt_s + 0.5)
+                                    .astype(np.int64).clip(0, cfg.substeps) if delay else 0)
+        self.euler_bias[ids] = self.rng.uniform(-cfg.noise.euler_bias_rad, cfg.noise.euler_bias_rad, (k, 2)) \
+            if cfg.noise.euler_bias_rad > 0 else 0.0
+
+    # ------------------------------------------------------------------ stepping
+    def phase(self) -> np.ndarray:
+        return (self.episode_step * self.cfg.policy_dt_s / spec.GAIT_CYCLE_S) % 1.0
+
+    def joint_targets(self, actions: np.ndarray) -> np.ndarray:
+        """q_des = nominal + reference_scale * stepping reference(phase) + 0.25 * action."""
+        target = NOMINAL_LEG_Q + spec.ACTION_SCALE * actions
+        if self.reference_scale > 0:
+            target = target + self.reference_scale * spec.stepping_reference(self.phase(), self.cfg.stepping_amplitude)
+        return target
+
+    def _controls(self, targets: np.ndarray, push: bool) -> np.ndarray:
+        n, sub, m = self.num_envs, self.cfg.substeps, self.model
+        width = m.nu + (6 * m.nbody if push else 0)
+        ctrl = np.empty((n, sub, width))
+        late = np.arange(sub)[None, :] >= self.delay_substeps[:, None]  # (n, sub): new target applies
+        ctrl[:, :, self.index.leg_act] = np.where(late[:, :, None], targets[:, None, :], self.targets[:, None, :])
+        ctrl[:, :, self.index.arm_act] = self.arm_ctrl
+        if push:
+            ctrl[:, :, m.nu:] = 0.0
+            pushes = self.cfg.perturbations
+            n_push = max(1, int(round(pushes.push_duration_s / self.cfg.physics_dt_s)))
+            force_scale = pushes.push_duration_s / (n_push * self.cfg.physics_dt_s)  # keep the impulse F * 1 ms
+            col = m.nu + 6 * self.base_body
+            ctrl[:, :n_push, col : col + 3] = (self.push_force * force_scale)[:, None, :]
+            ctrl[:, :n_push, col + 3 : col + 6] = (self.push_torque * force_scale)[:, None, :]
+        return ctrl
+
+    def _every(self, interval_s: float | None) -> bool:
+        if interval_s is None:
+            return False
+        period = max(1, int(round(interval_s / self.cfg.policy_dt_s)))
+        return self.global_step > 0 and self.global_step % period == 0
+
+    def step(self, actions: np.ndarray):
+        """Advance one policy step. Returns obs, critic_obs, reward, energy_cost_w, fallen,
+        timed_out, info. energy_cost_w is the mean over the substeps of sum |tau qd| (W)."""
+        cfg, n = self.cfg, self.num_envs
+        actions = np.clip(np.asarray(actions, dtype=float), -cfg.action_clip, cfg.action_clip)
+        targets = self.joint_targets(actions)
+        pert = cfg.perturbations
+        push = self._every(pert.push_interval_s)
+        self.push_force[:] = 0.0
+        self.push_torque[:] = 0.0
+        if push:
+            self.push_force[:, :2] = self.rng.uniform(-pert.push_force_n, pert.push_force_n, (n, 2))
+            if pert.push_torque_nm > 0:
+                self.push_torque[:] = self.rng.uniform(-pert.push_torque_nm, pert.push_torque_nm, (n, 3))
+        if self._every(pert.impulse_interval_s):
+            qv = self.sl_qvel.start
+            self.state[:, qv : qv + 2] += self.rng.uniform(-pert.impulse_lin_mps, pert.impulse_lin_mps, (n, 2))
+            self.state[:, qv + 3 : qv + 6] += self.rng.uniform(-pert.impulse_ang_radps, pert.impulse_ang_radps, (n, 3))
+
+        ctrl = self._controls(targets, push)
+        states, sens = self._rollout.rollout(self.models, self.datas, self.state, ctrl,
+                                             control_spec=PUSH_CONTROL_SPEC if push else CONTROL_SPEC)
+        self.state = states[:, -1].copy()
+        self.targets = targets
+        self.actions_prev2, self.actions_prev, self.actions = self.actions_prev, self.actions, actions
+        self.episode_step += 1
+        self.global_step += 1
+
+        idx = self.index
+        power = np.abs(sens[:, :, idx.sens_tau] * sens[:, :, idx.sens_qd]).sum(axis=2)  # (n, sub) W
+        energy_cost = power.mean(axis=1)
+        last = sens[:, -1]
+        qpos, qvel = self.state[:, self.sl_qpos], self.state[:, self.sl_qvel]
+        low, tilted, touching = fall_flags(qpos[:, 2], cos_tilt(qpos[:, 3:7]), last[:, idx.sens_floor_contact], cfg.fall)
+        fallen = low | tilted | touching
+        timed_out = (self.episode_step >= cfg.episode_steps) & ~fallen
+
+        ctx = self._reward_context(qpos, qvel, last, energy_cost)
+        terms = R.compute_terms(ctx, self.scales)
+        reward = R.total_reward(terms, self.scales, cfg.policy_dt_s, self.only_positive)
+
+        done = fallen | timed_out
+        done_ids = np.flatnonzero(done)
+        self._reset_envs(done_ids)
+        obs, critic_obs = self._observe(np.arange(n), fill_history=False, reset_ids=done_ids)
+        info = {"terms": {k: float(v.mean()) for k, v in terms.items()},
+                "fall_low": float(low.mean()), "fall_tilt": float(tilted.mean()), "fall_contact": float(touching.mean())}
+        return obs, critic_obs, reward.astype(np.float32), energy_cost, fallen, timed_out, info
+
+    def _reward_context(self, qpos, qvel, sensors, power) -> dict:
+        idx, cfg = self.index, self.cfg
+        quat = qpos[:, 3:7]
+        rpy = quat_to_rpy(quat)
+        yaw = rpy[:, 2]
+        c, s = np.cos(yaw), np.sin(yaw)
+        v = qvel[:, 0:3]
+        vel_heading = np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
+        ang_vel_base = qvel[:, 3:6]
+        gravity_b = rotate_inverse(quat, np.tile([0.0, 0.0, -1.0], (len(quat), 1)))
+        touch = sensors[:, idx.sens_touch]
+        foot_force = np.stack([touch[:, 0] + touch[:, 1], touch[:, 2] + touch[:, 3]], axis=1)
+        contact = foot_force > 1.0
+        foot_pos = sensors[:, idx.sens_foot_pos].reshape(-1, 2, 2, 3)  # (n, foot, point, xyz)
+        foot_vel = sensors[:, idx.sens_foot_vel].reshape(-1, 2, 2, 3)
+        foot_height = foot_pos[..., 2].min(axis=2) - R.FOOT_RADIUS_M
+        first_contact = contact & ~self.contact_prev
+        self.air_time += cfg.policy_dt_s
+        air_time = self.air_time.copy()
+        self.air_time[contact] = 0.0
+        self.contact_prev = contact
+        qd = qvel[:, idx.leg_dof]
+        feet_xy = foot_pos.mean(axis=2)[..., :2]
+        feet_lateral = np.abs(-s * (feet_xy[:, 1, 0] - feet_xy[:, 0, 0]) + c * (feet_xy[:, 1, 1] - feet_xy[:, 0, 1]))
+        ctx = dict(
+            cmd=self.commands, vel_heading=vel_heading, ang_vel_base=ang_vel_base,
+            yaw_rate=self._yaw_rate(quat, ang_vel_base),
+            air_time=air_time, first_contact=first_contact, foot_vel_xy=foot_vel.mean(axis=2)[..., :2],
+            contact=contact, foot_height=foot_height, stance=spec.stance_mask(self.phase()),
+            roll_pitch=rpy[:, :2], gravity_b=gravity_b, foot_force=foot_force,
+            q_yaw_roll=qpos[:, idx.leg_qpos[self.yaw_roll]], q0_yaw_roll=NOMINAL_LEG_Q[self.yaw_roll],
+            base_height=qpos[:, 2], self_contact=sensors[:, idx.sens_self_contact][:, 0],
+            action=self.actions, action_prev=self.actions_prev, action_prev2=self.actions_prev2,
+            feet_lateral=feet_lateral, base_acc=(v - self.vel_prev) / cfg.policy_dt_s,
+            qdd=(qd - self.qd_prev) / cfg.policy_dt_s, power=power,
+        )
+        self.qd_prev = qd.copy()
+        self.vel_prev = v.copy()
+        self._last_sensors = dict(contact=contact, rpy=rpy, vel_heading=vel_heading)
+        return ctx
+
+    @staticmethod
+    def _yaw_rate(quat, ang_vel_base):
+        """World z component of the base angular velocity."""
+        w, x, y, z = quat.T
+        r20 = 2 * (x * z - w * y)
+        r21 = 2 * (y * z + w * x)
+        r22 = 1 - 2 * (x * x + y * y)
+        return r20 * ang_vel_base[:, 0] + r21 * ang_vel_base[:, 1] + r22 * ang_vel_base[:, 2]
+
+    # ------------------------------------------------------------------ observations
+    def _observe(self, ids, fill_history: bool, reset_ids=None):
+        cfg, idx = self.cfg, self.index
+        qpos, qvel = self.state[:, self.sl_qpos], self.state[:, self.sl_qvel]
+        n = self.num_envs
+        rpy = quat_to_rpy(qpos[:, 3:7])
+        frame_clean = spec.policy_frame(self.commands, self.phase(), qpos[:, idx.leg_qpos] - NOMINAL_LEG_Q,
+                                        qvel[:, idx.leg_dof], qvel[:, 3:6], self.actions, rpy[:, :2])
+        noise = cfg.noise
+        frame = frame_clean.copy()
+        if noise.q_rad:
+            frame[:, spec.SLICE_Q] += self.rng.normal(0, noise.q_rad, (n, 10))
+        if noise.qd_radps:
+            frame[:, spec.SLICE_QD] += self.rng.normal(0, noise.qd_radps, (n, 10)) * spec.OBS_SCALES["dof_vel"]
+        if noise.ang_vel_radps:
+            frame[:, spec.SLICE_ANG_VEL] += self.rng.normal(0, noise.ang_vel_radps, (n, 3))
+        frame[:, spec.SLICE_ROLL_PITCH] += self.euler_bias + (self.rng.normal(0, noise.euler_rad, (n, 2)) if noise.euler_rad else 0)
+
+        yaw = rpy[:, 2]
+        c, s = np.cos(yaw), np.sin(yaw)
+        v = qvel[:, 0:3]
+        vel_heading = np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
+        contact = (self._last_sensors["contact"] if self._last_sensors is not None else np.ones((n, 2), bool)).astype(float)
+        critic = np.concatenate([
+            frame_clean, vel_heading * spec.OBS_SCALES["lin_vel"], yaw[:, None], self.push_force[:, :2] / 10.0,
+            self.push_torque, self.friction[:, None], (self.mass / 2.5)[:, None],
+            spec.stance_mask(self.phase()).astype(float), contact], axis=1)
+        frame = np.clip(frame, -cfg.obs_clip, cfg.obs_clip).astype(np.float32)
+        critic = np.clip(critic, -cfg.obs_clip, cfg.obs_clip).astype(np.float32)
+
+        self.obs_hist = np.roll(self.obs_hist, -1, axis=1)
+        self.critic_hist = np.roll(self.critic_hist, -1, axis=1)
+        self.obs_hist[:, -1] = frame
+        self.critic_hist[:, -1] = critic
+        refill = ids if fill_history else reset_ids
+        if refill is not None and len(refill):
+            self.obs_hist[refill] = frame[refill, None, :]
+            self.critic_hist[refill] = critic[refill, None, :]
+        return self.obs_hist.reshape(n, -1).copy(), self.critic_hist.reshape(n, -1).copy()
+
+    # ------------------------------------------------------------------ exact resume
+    _BUFFERS = ("state", "episode_step", "global_step", "commands", "actions", "actions_prev", "actions_prev2",
+                "targets", "delay_substeps", "euler_bias", "air_time", "contact_prev", "qd_prev", "vel_prev",
+                "push_force", "push_torque", "friction", "mass", "obs_hist", "critic_hist", "reference_scale")
+    _MODEL_FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "geom_solref", "dof_frictionloss",
+                     "dof_armature", "actuator_gainprm", "actuator_biasprm")
+
+    def get_state(self) -> dict:
+        """Everything that makes the next step what it will be (for --resume)."""
+        out = {k: copy.deepcopy(getattr(self, k)) for k in self._BUFFERS}
+        out["rng"] = self.rng.bit_generator.state
+        out["last_sensors"] = copy.deepcopy(self._last_sensors)
+        if self.cfg.randomization.needs_model_copies:
+            out["models"] = {f: np.stack([getattr(m, f) for m in self.models]) for f in self._MODEL_FIELDS}
+        return out
+
+    def set_state(self, state: dict) -> None:
+        for k in self._BUFFERS:
+            setattr(self, k, copy.deepcopy(state[k]))
+        self.rng.bit_generator.state = state["rng"]
+        self._last_sensors = copy.deepcopy(state["last_sensors"])
+        if "models" in state:
+            for f, values in state["models"].items():
+                for m, v in zip(self.models, values):
+                    getattr(m, f)[...] = v
+
+    def close(self) -> None:
+        self._rollout.close()

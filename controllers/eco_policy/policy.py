@@ -1,0 +1,211 @@
+"""Learned policies as harness controllers: load a checkpoint, keep the observation
+history, output the mean action at 100 Hz as PD targets (paper gains, harness clamp).
+
+Registered names: ``ppo`` and ``eco`` (and any other folder under ``checkpoints/``): each
+loads every ``checkpoint.pt`` below ``checkpoints/<name>/`` and, at reset, picks the one
+whose training command range contains (or is nearest to) the commanded speed.
+``make("policy", checkpoint=PATH)`` runs any checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from controllers.eco_policy import spec
+from controllers.eco_policy.networks import ActorCritic
+from sim.controller import Observation
+from sim.robot import NOMINAL_LEG_Q
+
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+FORMAT = "bruce-eco-policy-v1"
+
+
+class CheckpointError(RuntimeError):
+    pass
+
+
+def load_checkpoint(path: str | Path) -> tuple[ActorCritic, dict]:
+    """(policy in eval mode, resolved training config) from a checkpoint.pt; clear errors
+    for a missing, unreadable or foreign file. ``config["reference_scale"]`` is the weight of
+    the stepping reference the policy was trained with at that checkpoint (0 when faded out)."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} not found (train one: python -m controllers.eco_policy.train ...)")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:
+        raise CheckpointError(f"checkpoint {path} is unreadable or corrupt ({type(exc).__name__}: {exc})") from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a {FORMAT} checkpoint")
+    cfg = blob["config"]
+    env, algo = cfg["env"], cfg["algo"]
+    policy = ActorCritic(env["obs_frames"] * spec.OBS_FRAME, env["critic_frames"] * spec.CRITIC_FRAME, spec.ACTIONS,
+                         tuple(algo["actor_hidden"]), tuple(algo["critic_hidden"]), algo["init_std"])
+    missing, unexpected = policy.load_state_dict(blob["policy"], strict=False)
+    if unexpected or any(k.startswith(("actor.", "obs_norm.")) for k in missing):
+        raise CheckpointError(f"checkpoint {path} does not match its config (missing {missing}, unexpected {unexpected})")
+    policy.eval()
+    return policy, {**cfg, "reference_scale": float(blob.get("reference_scale", 0.0))}
+
+
+def roll_pitch(quat_wxyz: np.ndarray) -> np.ndarray:
+    w, x, y, z = quat_wxyz
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
+    return np.array([roll, pitch])
+
+
+class PolicyController:
+    """Runs one or more checkpoints of a method; see the module docstring."""
+
+    command_mode = "position"
+    kp = None  # the paper's gains, as in training
+    kd = None
+    control_period_s = 0.01
+
+    def __init__(self, name: str = "policy", checkpoint: str | Path | None = None, checkpoints: list | None = None):
+        self.name = name
+        paths = [Path(checkpoint)] if checkpoint is not None else list(checkpoints or [])
+        if not paths:
+            raise CheckpointError(f"no checkpoint given for controller {name!r}")
+        self.candidates = [load_checkpoint(p) + (p,) for p in paths]
+        self.policy, self.cfg, self.path = self.candidates[0]
+        self._history = None
+
+    def _select(self, vx: float) -> None:
+        def distance(c):
+            lo, hi = c[1]["env"]["command_vx_mps"]
+            return 0.0 if lo - 1e-9 <= vx <= hi + 1e-9 else min(abs(vx - lo), abs(vx - hi))
+
+        self.policy, self.cfg, self.path = min(self.candidates, key=distance)
+
+    def reset(self, obs: Observation) -> None:
+        self._select(float(obs.command[0]))
+        self.frames = self.cfg["env"]["obs_frames"]
+        self.episode_dt = self.cfg["env"]["policy_dt_s"]
+        self.action = np.zeros(spec.ACTIONS)
+        self._history = None
+        self.t0 = obs.t_s
+
+    def frame(self, obs: Observation) -> np.ndarray:
+        phase = ((obs.t_s - self.t0) / spec.GAIT_CYCLE_S) % 1.0
+        return spec.policy_frame(obs.command[None], np.array([phase]), (obs.q - NOMINAL_LEG_Q)[None], obs.qd[None],
+                                 obs.base_gyro[None], self.action[None], roll_pitch(obs.base_quat_wxyz)[None])[0]
+
+    def act(self, obs: Observation) -> np.ndarray:
+        clip = self.cfg["env"]["obs_clip"]
+        f = np.clip(self.frame(obs), -clip, clip).astype(np.float32)
+        if self._history is None:
+            self._history = np.tile(f, (self.frames, 1))
+        else:
+            self._history = np.roll(self._history, -1, axis=0)
+            self._history[-1] = f
+        with torch.no_grad():
+            action = self.policy.action_mean(torch.from_numpy(self._history.reshape(1, -1)))[0].numpy().astype(float)
+        limit = self.cfg["env"]["action_clip"]
+        self.action = np.clip(action, -limit, limit)
+        target = NOMINAL_LEG_Q + spec.ACTION_SCALE * self.action
+        if self.cfg["reference_scale"] > 0:  # a checkpoint taken before the reference was faded out
+            phase = ((obs.t_s - self.t0) / spec.GAIT_CYCLE_S) % 1.0
+            target = target + self.cfg["reference_scale"] * spec.stepping_reference(
+                np.array(phase), tuple(self.cfg["env"]["stepping_amplitude"]))
+        return target
+
+    def diagnostics(self) -> dict:
+        return {"checkpoint": str(self.path), "reference_scale": self.cfg["reference_scale"]}
+
+
+def checkpoints_for(name: str) -> list[Path]:
+    return sorted((CHECKPOINT_DIR / name).glob("**/checkpoint.pt"))
+
+
+def factory(name: str):
+    def make(checkpoint: str | None = None) -> PolicyController:
+        paths = [Path(checkpoint)] if checkpoint else checkpoints_for(name)
+        if not paths:
+            raise CheckpointError(
+                f"no checkpoint for controller {name!r} under {CHECKPOINT_DIR / name}; train one with "
+                f"python -m controllers.eco_policy.train --algo {name if name in ('ppo', 'eco') else 'eco'} ...")
+        return PolicyController(name, checkpoints=paths)
+
+    return make
+
+
+def register_all() -> None:
+    """Register ``ppo``, ``eco``, one name per other checkpoint folder, and ``policy``."""
+    from controllers import registry
+
+    names = {"ppo", "eco"} | ({p.name for p in CHECKPOINT_DIR.iterdir() if p.is_dir()} if CHECKPOINT_DIR.is_dir() else set())
+    for name in sorted(names):
+        registry.register(name, factory(name), overwrite=True)
+    registry.register("policy", lambda checkpoint=None: PolicyController("policy", checkpoint=checkpoint), overwrite=True)
+
+
+class _DeployedPolicy(torch.nn.Module):
+    """Stacked raw observation (B, frames*40) -> leg joint targets q_des (B, 10)."""
+
+    def __init__(self, policy: ActorCritic, clip: float):
+        super().__init__()
+        self.obs_norm, self.actor = policy.obs_norm, policy.actor
+        self.clip = clip
+        self.register_buffer("nominal", torch.as_tensor(NOMINAL_LEG_Q, dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        action = self.actor(self.obs_norm(obs)).clamp(-self.clip, self.clip)
+        return self.nominal + spec.ACTION_SCALE * action
+
+
+def export(checkpoint: str | Path, out_dir: str | Path) -> dict[str, Path]:
+    """Write policy.ts (TorchScript), policy.onnx and policy_spec.json into out_dir."""
+    from sim.robot import KD_LEG, KP_LEG, LEG_JOINTS, TORQUE_LIMIT_NM
+
+    policy, cfg = load_checkpoint(checkpoint)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    module = _DeployedPolicy(policy, cfg["env"]["action_clip"]).eval()
+    example = torch.zeros(1, cfg["env"]["obs_frames"] * spec.OBS_FRAME)
+    paths = {"torchscript": out / "policy.ts", "onnx": out / "policy.onnx", "spec": out / "policy_spec.json"}
+    torch.jit.trace(module, example).save(str(paths["torchscript"]))
+    torch.onnx.export(module, (example,), str(paths["onnx"]), input_names=["obs"], output_names=["q_des"],
+                      dynamic_axes={"obs": {0: "batch"}, "q_des": {0: "batch"}}, dynamo=False)
+    paths["spec"].write_text(json.dumps({
+        "input": {"name": "obs", "frames": cfg["env"]["obs_frames"], "frame_size": spec.OBS_FRAME,
+                  "order": "oldest frame first", "layout": spec.__doc__.split("\n\n")[1].replace("\n", " "),
+                  "scales": spec.OBS_SCALES, "gait_cycle_s": spec.GAIT_CYCLE_S, "clip": cfg["env"]["obs_clip"]},
+        "output": {"name": "q_des", "joints": list(LEG_JOINTS), "unit": "rad",
+                   "formula": "q_nominal + 0.25 * clip(action)", "q_nominal": NOMINAL_LEG_Q.tolist()},
+        "pd": {"kp": KP_LEG.tolist(), "kd": KD_LEG.tolist(), "torque_limit_nm": TORQUE_LIMIT_NM, "rate_hz": 1000},
+        "policy_rate_hz": round(1.0 / cfg["env"]["policy_dt_s"]),
+    }, indent=1))
+    return paths
+
+
+def main(argv=None) -> int:
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.policy",
+                                description="Export a checkpoint to TorchScript and ONNX for deployment.")
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--out", required=True)
+    args = p.parse_args(argv)
+    try:
+        paths = export(args.checkpoint, args.out)
+    except CheckpointError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for kind, path in paths.items():
+        print(f"{kind}: {path}")
+    return 0
+
+
+register_all()
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

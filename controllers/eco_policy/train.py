@@ -1,0 +1,367 @@
+"""Train PPO (energy penalty), ECO (PPO-Lagrangian), P3O, IPO or CRPO on BRUCE.
+
+    python -m controllers.eco_policy.train --algo eco --speed 0.1 --energy-threshold 60 \
+        --num-envs 1024 --iterations 1500 --seed 0 --out runs/eco_v0.10
+    python -m controllers.eco_policy.train --resume runs/eco_v0.10 --iterations 2000
+
+Writes into --out: config.json (the resolved configuration), progress.csv (one row per
+iteration), TensorBoard events, checkpoint.pt (the policy: small, what the controller
+loads) and resume.pt (everything needed to continue exactly: optimizer, multipliers,
+environment state, random generators). Both are rewritten atomically every --save-every
+iterations and at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from controllers.eco_policy import spec
+from controllers.eco_policy.algorithms import ALGORITHMS, AlgoConfig, Batch, ConstrainedPPO, gae
+from controllers.eco_policy.env import BruceVecEnv, EnvConfig, ObsNoise, Perturbations, Randomization
+from controllers.eco_policy.networks import ActorCritic
+from sim.harness import FallCriteria
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    iterations: int = 1500
+    steps_per_env: int = 24
+    seed: int = 0
+    save_every: int = 25
+    reference_fade: tuple = (200, 500)
+    """Stepping reference at full weight until iteration ``reference_fade[0]``, then
+    linearly faded to zero at iteration ``reference_fade[1]`` (off after it). (0, 0): never on.
+    Absolute iterations, so that a resumed run with a new --iterations fades the same way."""
+    mirror_samples: int = 4096
+    """States sampled from each batch to estimate the mirror cost for the constraint."""
+
+    def reference_scale(self, iteration: int) -> float:
+        full, zero = self.reference_fade
+        if iteration >= zero:
+            return 0.0
+        if iteration < full:
+            return 1.0
+        return (zero - iteration) / max(zero - full, 1e-9)
+
+
+def config_to_dict(cfg) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    def tuples(x):
+        return {k: tuple(tuple(i) if isinstance(i, list) else i for i in v) if isinstance(v, list) else v for k, v in x.items()}
+
+    env = dict(tuples(d["env"]))
+    env["randomization"] = Randomization(**tuples(env["randomization"]))
+    env["perturbations"] = Perturbations(**env["perturbations"])
+    env["noise"] = ObsNoise(**env["noise"])
+    env["fall"] = FallCriteria(**env["fall"])
+    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in ("env", "algo")}
+    return TrainConfig(env=EnvConfig(**env), algo=AlgoConfig(**tuples(d["algo"])), **rest)
+
+
+def _save_atomic(obj, path: Path) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def make_policy(cfg: TrainConfig, num_obs: int, num_critic_obs: int) -> ActorCritic:
+    a = cfg.algo
+    return ActorCritic(num_obs, num_critic_obs, spec.ACTIONS, a.actor_hidden, a.critic_hidden, a.init_std, a.learn_std,
+                       num_cost_critics=1 if a.cost_critic else 0)
+
+
+class Trainer:
+    """Rollout collection, updates, logging and checkpoints for one run."""
+
+    CSV_FIELDS = ("iteration", "env_steps", "wall_s", "steps_per_s", "reward_per_step", "episode_reward",
+                  "episode_length_s", "energy_cost_w", "mirror_cost", "lambda_energy", "lambda_mirror",
+                  "reference_scale", "fall_rate", "approx_kl", "clip_fraction", "explained_variance", "entropy",
+                  "learning_rate", "loss_value", "action_std")
+
+    def __init__(self, cfg: TrainConfig, out: Path, resume: bool = False):
+        self.cfg, self.out = cfg, Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(cfg.seed)
+        self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.env = BruceVecEnv(cfg.env, seed=cfg.seed)
+        self.policy = make_policy(cfg, self.env.num_obs, self.env.num_critic_obs)
+        self.learner = ConstrainedPPO(self.policy, cfg.algo, spec.mirror_obs, spec.mirror_action)
+        self.iteration, self.env_steps, self.wall_s = 0, 0, 0.0
+        n = self.env.num_envs
+        self.ep_return, self.ep_length = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self.obs, self.critic_obs = self.env.reset()
+        if resume:
+            self._load_resume(self.out / "resume.pt")
+        (self.out / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=1))
+        self.writer = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(self.out / "tb"))
+        except Exception:  # tensorboard is optional
+            pass
+
+    # ------------------------------------------------------------------ one iteration
+    def collect(self):
+        cfg, env, pol = self.cfg, self.env, self.policy
+        t_steps, n = cfg.steps_per_env, env.num_envs
+        obs_buf = torch.zeros(t_steps, n, env.num_obs)
+        cobs_buf = torch.zeros(t_steps, n, env.num_critic_obs)
+        act_buf = torch.zeros(t_steps, n, spec.ACTIONS)
+        logp_buf, val_buf, rew_buf, cost_buf, done_buf = (torch.zeros(t_steps, n) for _ in range(5))
+        cval_buf = torch.zeros(t_steps, n)
+        finished_len, finished_ret, falls, terms_sum = [], [], 0, {}
+        for t in range(t_steps):
+            obs_t = torch.from_numpy(self.obs)
+            cobs_t = torch.from_numpy(self.critic_obs)
+            with torch.no_grad():
+                pol.obs_norm.update(obs_t)
+                pol.critic_norm.update(cobs_t)
+                dist = pol.distribution(obs_t)
+                actions = dist.mean + dist.stddev * torch.randn(dist.mean.shape, generator=self.generator)
+                logp = dist.log_prob(actions).sum(-1)
+                values = pol.value(cobs_t)
+                if len(pol.cost_critics):
+                    cval_buf[t] = pol.cost_values(cobs_t)[0]
+            self.obs, self.critic_obs, reward, energy, fallen, timed_out, info = env.step(actions.numpy())
+            reward = torch.from_numpy(reward)
+            self.ep_return += reward.numpy()
+            self.ep_length += 1
+            done = fallen | timed_out
+            for i in np.flatnonzero(done):
+                finished_len.append(self.ep_length[i] * cfg.env.policy_dt_s)
+                finished_ret.append(self.ep_return[i])
+            self.ep_return[done], self.ep_length[done] = 0.0, 0
+            falls += int(fallen.sum())
+            # time-out bootstrapping: the episode did not end, the clock did
+            reward = reward + cfg.algo.gamma * values * torch.from_numpy(timed_out.astype(np.float32))
+            obs_buf[t], cobs_buf[t], act_buf[t] = obs_t, cobs_t, actions
+            logp_buf[t], val_buf[t], rew_buf[t] = logp, values, reward
+            cost_buf[t] = torch.from_numpy(energy.astype(np.float32))
+            done_buf[t] = torch.from_numpy(done.astype(np.float32))
+            for k, v in info["terms"].items():
+                terms_sum[k] = terms_sum.get(k, 0.0) + v / t_steps
+        with torch.no_grad():
+            last_values = pol.value(torch.from_numpy(self.critic_obs))
+            last_cost_values = pol.cost_values(torch.from_numpy(self.critic_obs))[0] if len(pol.cost_critics) else torch.zeros(n)
+        a = cfg.algo
+        adv, ret = gae(rew_buf, val_buf, done_buf, last_values, a.gamma, a.lam)
+        if a.cost_critic:
+            cadv, cret = gae(cost_buf, cval_buf, done_buf, last_cost_values, a.cost_gamma, a.cost_lam)
+        else:  # Monte Carlo cost returns (paper), truncated at the rollout's end
+            cadv, cret = gae(cost_buf, torch.zeros_like(cost_buf), done_buf, torch.zeros(n), a.cost_gamma, 1.0)
+        flat = lambda x: x.reshape(t_steps * n, *x.shape[2:])
+        batch = Batch(flat(obs_buf), flat(cobs_buf), flat(act_buf), flat(logp_buf), flat(val_buf), flat(ret), flat(adv),
+                      flat(cadv), flat(cval_buf) if a.cost_critic else None, flat(cret) if a.cost_critic else None)
+        stats = dict(energy_cost_w=float(cost_buf.mean()), reward_per_step=float(rew_buf.mean()),
+                     fall_rate=falls / (t_steps * n), episode_length_s=float(np.mean(finished_len)) if finished_len else math.nan,
+                     episode_reward=float(np.mean(finished_ret)) if finished_ret else math.nan)
+        return batch, stats, terms_sum
+
+    def mirror_cost(self, obs: torch.Tensor) -> float:
+        k = min(self.cfg.mirror_samples, obs.shape[0])
+        i = torch.randperm(obs.shape[0], generator=self.generator)[:k]
+        with torch.no_grad():
+            mean = self.policy.action_mean(obs[i])
+            mirrored = spec.mirror_action(self.policy.action_mean(spec.mirror_obs(obs[i])))
+            return float(((mean - mirrored) ** 2).sum(-1).mean())
+
+    def step(self) -> dict:
+        start = time.perf_counter()
+        self.env.reference_scale = self.cfg.reference_scale(self.iteration)
+        batch, stats, terms = self.collect()
+        mirror = self.mirror_cost(batch.obs)
+        learn = self.learner.update(batch, stats["energy_cost_w"], mirror, generator=self.generator)
+        elapsed = time.perf_counter() - start
+        steps = self.cfg.steps_per_env * self.env.num_envs
+        self.iteration += 1
+        self.env_steps += steps
+        self.wall_s += elapsed
+        row = dict(iteration=self.iteration, env_steps=self.env_steps, wall_s=self.wall_s, steps_per_s=steps / elapsed,
+                   mirror_cost=mirror, reference_scale=self.env.reference_scale,
+                   action_std=float(self.policy.log_std.detach().exp().mean()), **stats,
+                   **{k: v for k, v in learn.items() if k != "crpo_target"})
+        self._log(row, terms)
+        return row
+
+    # ------------------------------------------------------------------ logging and checkpoints
+    def _log(self, row: dict, terms: dict) -> None:
+        path = self.out / "progress.csv"
+        new = not path.exists()
+        with open(path, "a", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=self.CSV_FIELDS + tuple(f"reward/{k}" for k in sorted(terms)),
+                               extrasaction="ignore")
+            if new:
+                w.writeheader()
+            w.writerow({**row, **{f"reward/{k}": v for k, v in terms.items()}})
+        if self.writer is not None:
+            for k, v in row.items():
+                if isinstance(v, (int, float)) and math.isfinite(v):
+                    self.writer.add_scalar(f"train/{k}", v, self.iteration)
+            for k, v in terms.items():
+                self.writer.add_scalar(f"reward/{k}", v, self.iteration)
+
+    def save(self) -> None:
+        cfg_dict = config_to_dict(self.cfg)
+        actor_only = {k: v for k, v in self.policy.state_dict().items() if k.startswith(("actor.", "log_std", "obs_norm."))}
+        _save_atomic({"format": "bruce-eco-policy-v1", "config": cfg_dict, "policy": actor_only,
+                      "reference_scale": self.cfg.reference_scale(self.iteration),
+                      "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s},
+                     self.out / "checkpoint.pt")
+        _save_atomic({"policy": self.policy.state_dict(), "learner": self.learner.state_dict(),
+                      "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
+                      "env": self.env.get_state(), "obs": self.obs, "critic_obs": self.critic_obs,
+                      "ep_return": self.ep_return, "ep_length": self.ep_length,
+                      "torch_rng": torch.get_rng_state(), "generator": self.generator.get_state()},
+                     self.out / "resume.pt")
+
+    def _load_resume(self, path: Path) -> None:
+        if not path.exists():
+            raise FileNotFoundError(f"{path} not found: nothing to resume (train without --resume first)")
+        state = torch.load(path, weights_only=False)
+        self.policy.load_state_dict(state["policy"])
+        self.learner.load_state_dict(state["learner"])
+        self.iteration, self.env_steps, self.wall_s = state["iteration"], state["env_steps"], state["wall_s"]
+        self.env.set_state(state["env"])
+        self.obs, self.critic_obs = state["obs"], state["critic_obs"]
+        self.ep_return, self.ep_length = state["ep_return"], state["ep_length"]
+        torch.set_rng_state(state["torch_rng"])
+        self.generator.set_state(state["generator"])
+        # drop progress rows written after the checkpoint, so the CSV continues seamlessly
+        csv_path = self.out / "progress.csv"
+        if csv_path.exists():
+            lines = csv_path.read_text().splitlines(keepends=True)
+            keep = [lines[0]] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= self.iteration]
+            csv_path.write_text("".join(keep))
+
+    def train(self, progress: bool = True) -> None:
+        bar = tqdm(total=self.cfg.iterations, initial=self.iteration, desc=f"train {self.cfg.algo.algo}",
+                   unit="it", disable=not progress)
+        try:
+            while self.iteration < self.cfg.iterations:
+                row = self.step()
+                bar.update()
+                bar.set_postfix(len_s=f"{row['episode_length_s']:.1f}", rew=f"{row['reward_per_step']:.3f}",
+                                power=f"{row['energy_cost_w']:.2f}W", lam=f"{row['lambda_energy']:.3f}",
+                                sps=f"{row['steps_per_s']:.0f}")
+                if self.iteration % self.cfg.save_every == 0:
+                    self.save()
+        finally:
+            self.save()
+            bar.close()
+            if self.writer is not None:
+                self.writer.close()
+            self.env.close()
+
+
+def energy_threshold_j_for(speed_mps: float) -> float:
+    """The paper's thresholds: 60, 70, 80 J per 24 s at 0.10, 0.15, 0.20 m/s (linear between)."""
+    return 60.0 + (speed_mps - 0.10) * 200.0
+
+
+def build_config(args) -> TrainConfig:
+    lo, hi = (args.speed, args.speed) if args.speed_range is None else args.speed_range
+    threshold_j = args.energy_threshold if args.energy_threshold is not None else energy_threshold_j_for(0.5 * (lo + hi))
+    episode_s = 24.0
+    overrides = (("energy", -args.energy_coef),) if args.algo == "ppo" and args.energy_coef else ()
+    env = EnvConfig(
+        num_envs=args.num_envs, physics_dt_s=args.physics_dt, command_vx_mps=(lo, hi), reward_set=args.reward_set,
+        reward_scales_override=overrides, episode_length_s=episode_s,
+        randomization=Randomization() if not args.no_randomization else Randomization.off(),
+        perturbations=Perturbations() if not args.no_pushes else Perturbations.off(),
+        noise=ObsNoise() if not args.no_noise else ObsNoise.off(), nthread=args.threads,
+    )
+    algo = AlgoConfig(algo=args.algo, energy_limit_w=threshold_j / episode_s, learning_rate=args.learning_rate,
+                      init_std=args.init_std, lambda_lr=args.lambda_lr, actor_hidden=tuple(args.actor_hidden),
+                      critic_hidden=tuple(args.critic_hidden), cost_critic=args.cost_critic)
+    return TrainConfig(env=env, algo=algo, iterations=args.iterations, steps_per_env=args.steps_per_env, seed=args.seed,
+                       save_every=args.save_every, reference_fade=tuple(args.reference_fade))
+
+
+def _pair(text: str) -> tuple[float, float]:
+    parts = [float(x) for x in text.split(",")]
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected two comma-separated numbers, got {text!r}")
+    return tuple(parts)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.train", description=__doc__.split("\n\n")[0])
+    p.add_argument("--algo", choices=ALGORITHMS, default="eco")
+    p.add_argument("--speed", type=float, default=0.1, help="commanded forward speed [m/s]")
+    p.add_argument("--speed-range", type=_pair, default=None, help="lo,hi: command-conditioned policy over this range")
+    p.add_argument("--energy-threshold", type=float, default=None,
+                   help="energy budget b1 in J per 24 s episode (default 60/70/80 J at 0.10/0.15/0.20 m/s); "
+                        "the constraint is on the mean power: b1 / 24 s (60 J = 2.5 W)")
+    p.add_argument("--energy-coef", type=float, default=0.001, help="PPO baseline: energy penalty mu_e (reward -mu_e * W)")
+    p.add_argument("--num-envs", type=int, default=1024)
+    p.add_argument("--steps-per-env", type=int, default=24)
+    p.add_argument("--iterations", type=int, default=1500, help="total iterations (also when resuming)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--physics-dt", type=float, default=0.002, help="physics step [s] (1 ms in the paper)")
+    p.add_argument("--learning-rate", type=float, default=1e-3)
+    p.add_argument("--lambda-lr", type=float, default=1e-3)
+    p.add_argument("--init-std", type=float, default=0.5)
+    p.add_argument("--actor-hidden", type=int, nargs="+", default=[256, 128, 64])
+    p.add_argument("--critic-hidden", type=int, nargs="+", default=[512, 256, 128])
+    p.add_argument("--cost-critic", action="store_true", help="learn a cost value function instead of Monte Carlo")
+    p.add_argument("--reward-set", default="paper", choices=("paper", "authors"))
+    p.add_argument("--reference-fade", type=_pair, default=(200, 500),
+                   help="stepping reference at full weight until iteration A, faded to zero at iteration B (0,0: off)")
+    p.add_argument("--no-randomization", action="store_true")
+    p.add_argument("--no-pushes", action="store_true")
+    p.add_argument("--no-noise", action="store_true")
+    p.add_argument("--save-every", type=int, default=25)
+    p.add_argument("--out", default=None, help="run folder (default runs/<algo>-<timestamp>)")
+    p.add_argument("--resume", default=None, help="continue the run in this folder")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--threads", type=int, default=2, help="CPU threads for physics and for torch")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+
+    if args.resume:
+        out = Path(args.resume)
+        if not (out / "config.json").exists():
+            print(f"error: {out}/config.json not found: --resume needs a run folder written by train", file=sys.stderr)
+            return 2
+        cfg = config_from_dict(json.loads((out / "config.json").read_text()))
+        cfg = dataclasses.replace(cfg, iterations=args.iterations, env=dataclasses.replace(cfg.env, nthread=args.threads))
+        trainer = Trainer(cfg, out, resume=True)
+    else:
+        if args.num_envs < 1 or args.iterations < 1 or args.steps_per_env < 1:
+            print("error: --num-envs, --iterations and --steps-per-env must be at least 1", file=sys.stderr)
+            return 2
+        if not 0.0 <= args.speed <= 1.0:
+            print(f"error: --speed {args.speed} m/s is outside 0..1 m/s", file=sys.stderr)
+            return 2
+        out = Path(args.out or f"runs/{args.algo}-{time.strftime('%Y%m%d-%H%M%S')}")
+        if not out.parent.exists():
+            print(f"error: --out {out}: parent folder {out.parent} does not exist; create it first", file=sys.stderr)
+            return 2
+        trainer = Trainer(build_config(args), out)
+    trainer.train(progress=not args.no_progress)
+    print(f"saved {out}/checkpoint.pt after {trainer.iteration} iterations, {trainer.env_steps} env steps, "
+          f"{trainer.wall_s / 60:.1f} min")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,85 @@
+"""Constrained methods on a CMDP with a closed-form optimum, independent of walking.
+
+Gaussian-policy bandit: action a ~ N(mu, sigma^2) (sigma fixed), reward -(a - 2)^2,
+cost a, constraint E[a] <= 1. The constrained optimum is mu* = 1 with Lagrange
+multiplier lambda* = -dE[r]/dmu at mu* = 2 (2 - mu*) = 2."""
+
+import pytest
+import torch
+
+from controllers.eco_policy.algorithms import AlgoConfig, Batch, ConstrainedPPO, gae
+from controllers.eco_policy.networks import ActorCritic
+
+LIMIT, SIGMA, BATCH = 1.0, 0.3, 512
+
+
+def solve(algo: str, iterations: int = 400, **overrides):
+    torch.manual_seed(0)
+    gen = torch.Generator().manual_seed(0)
+    cfg = AlgoConfig(algo=algo, learning_rate=0.02, schedule="fixed", entropy_coef=0.0, num_epochs=2, num_minibatches=2,
+                     energy_limit_w=LIMIT, use_mirror=False, init_std=SIGMA, learn_std=False, actor_hidden=(),
+                     critic_hidden=(), lambda_lr=0.05, normalize_advantages=False, **overrides)
+    policy = ActorCritic(1, 1, 1, cfg.actor_hidden, cfg.critic_hidden, cfg.init_std, cfg.learn_std)
+    learner = ConstrainedPPO(policy, cfg)
+    obs = torch.zeros(BATCH, 1)
+    history = []
+    for _ in range(iterations):
+        with torch.no_grad():
+            dist = policy.distribution(obs)
+            actions = dist.mean + SIGMA * torch.randn(BATCH, 1, generator=gen)
+            log_prob = dist.log_prob(actions).sum(-1)
+            values = policy.value(obs)
+        rewards = -(actions[:, 0] - 2.0) ** 2
+        costs = actions[:, 0]
+        done = torch.ones(1, BATCH)
+        adv, ret = gae(rewards[None], values[None], done, torch.zeros(BATCH), 0.99, 0.95)
+        cadv, _ = gae(costs[None], torch.zeros(1, BATCH), done, torch.zeros(BATCH), 0.9, 1.0)
+        batch = Batch(obs, obs, actions, log_prob, values, ret[0], adv[0], cadv[0])
+        learner.update(batch, float(costs.mean()), 0.0, generator=gen)
+        history.append(float(policy.action_mean(obs[:1]).detach()))
+    return learner, history
+
+
+def mean_tail(history, k=100):
+    return sum(history[-k:]) / k
+
+
+def test_gae_against_hand_computed_values():
+    r = torch.tensor([[1.0], [2.0], [3.0]])
+    v = torch.tensor([[0.5], [1.0], [1.5]])
+    d = torch.tensor([[0.0], [1.0], [0.0]])
+    adv, ret = gae(r, v, d, torch.tensor([2.0]), gamma=0.9, lam=0.5)
+    # t=2: delta = 3 + 0.9*2 - 1.5 = 3.3
+    # t=1: episode ends: delta = 2 - 1 = 1.0, adv = 1.0
+    # t=0: delta = 1 + 0.9*1.0 - 0.5 = 1.4, adv = 1.4 + 0.45 * 1.0 = 1.85
+    assert torch.allclose(adv[:, 0], torch.tensor([1.85, 1.0, 3.3]))
+    assert torch.allclose(ret, adv + v)
+
+
+def test_gae_with_zero_values_gives_monte_carlo_returns():
+    c = torch.tensor([[1.0], [1.0], [1.0]])
+    zeros = torch.zeros(3, 1)
+    _, ret = gae(c, zeros, zeros, torch.zeros(1), gamma=0.5, lam=1.0)
+    assert torch.allclose(ret[:, 0], torch.tensor([1.75, 1.5, 1.0]))
+
+
+def test_unconstrained_ppo_finds_the_reward_optimum():
+    _, hist = solve("ppo", use_energy_constraint=False, iterations=250)
+    assert mean_tail(hist, 50) == pytest.approx(2.0, abs=0.1)
+
+
+def test_eco_converges_to_feasible_optimum_and_analytic_multiplier():
+    learner, hist = solve("eco", iterations=600)
+    assert mean_tail(hist) == pytest.approx(1.0, abs=0.08)
+    assert float(learner.lambdas[0]) == pytest.approx(2.0, abs=0.35)
+
+
+@pytest.mark.parametrize("algo, overrides, tol", [
+    ("p3o", {"p3o_kappa": 5.0}, 0.08),
+    ("ipo", {"ipo_kappa": (0.02, 1.0)}, 0.08),
+    ("crpo", {}, 0.1),
+])
+def test_constrained_methods_reach_the_feasible_optimum(algo, overrides, tol):
+    _, hist = solve(algo, **overrides)
+    assert mean_tail(hist) == pytest.approx(1.0, abs=tol)
+    assert mean_tail(hist) <= LIMIT + tol

@@ -1,0 +1,82 @@
+"""The training environment shares the harness's physics, PD law, clamp and energy metric."""
+
+import numpy as np
+import pytest
+
+from controllers.eco_policy import spec
+from controllers.eco_policy.env import BruceVecEnv, EnvConfig, ObsNoise, Perturbations, Randomization
+from sim.harness import EpisodeConfig, run_episode
+from sim.metrics import motor_energy
+from sim.robot import NOMINAL_LEG_Q
+
+QUIET = dict(randomization=Randomization.off(), perturbations=Perturbations.off(), noise=ObsNoise.off())
+
+
+class Replay:
+    """Harness controller that replays a fixed action sequence at 100 Hz."""
+
+    name, command_mode, kp, kd, control_period_s = "replay", "position", None, None, 0.01
+
+    def __init__(self, actions):
+        self.actions, self.k = actions, 0
+
+    def reset(self, obs):
+        self.k = 0
+
+    def act(self, obs):
+        a = self.actions[min(self.k, len(self.actions) - 1)]
+        self.k += 1
+        return NOMINAL_LEG_Q + spec.ACTION_SCALE * a
+
+    def diagnostics(self):
+        return {}
+
+
+def test_one_env_matches_the_harness_trajectory_and_energy():
+    steps = 30
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.5, 0.5, (steps, 10))
+    env = BruceVecEnv(EnvConfig(num_envs=1, physics_dt_s=0.001, **QUIET), seed=0)
+    env.reset()
+    env_q, env_energy = [], 0.0
+    for a in actions:
+        _, _, _, cost_w, fallen, _, _ = env.step(a[None])
+        assert not fallen[0]
+        env_q.append(env.state[0, env.sl_qpos].copy())
+        env_energy += float(cost_w[0]) * 0.01
+    env.close()
+
+    result = run_episode(Replay(actions), EpisodeConfig(duration_s=steps * 0.01 + 0.001))
+    rec = result.record
+    harness_q = rec.qpos[10::10][:steps]  # state at the start of step 10k = after k policy steps
+    assert np.abs(np.array(env_q) - harness_q).max() < 1e-6
+    harness_energy = motor_energy(rec.tau[: steps * 10], rec.qd_leg[: steps * 10], 0.001)
+    assert env_energy == pytest.approx(harness_energy, abs=1e-6)
+
+
+def test_vectorized_step_shapes_and_resets():
+    cfg = EnvConfig(num_envs=8, episode_length_s=0.05)
+    env = BruceVecEnv(cfg, seed=1)
+    obs, critic = env.reset()
+    assert obs.shape == (8, 15 * spec.OBS_FRAME) and critic.shape == (8, 3 * spec.CRITIC_FRAME)
+    for _ in range(5):
+        obs, critic, reward, cost, fallen, timed_out, info = env.step(np.zeros((8, 10)))
+    assert timed_out.all() and (env.episode_step == 0).all()  # 5 steps of 10 ms = 0.05 s: time-out and reset
+    assert np.isfinite(obs).all() and np.isfinite(reward).all() and (cost >= 0).all()
+    assert set(info["terms"]) == set(cfg.reward_scales())
+    env.close()
+
+
+def test_exact_state_roundtrip():
+    cfg = EnvConfig(num_envs=4)
+    a, b = BruceVecEnv(cfg, seed=3), BruceVecEnv(cfg, seed=99)
+    a.reset()
+    b.reset()
+    for _ in range(3):
+        a.step(np.full((4, 10), 0.1))
+    b.set_state(a.get_state())
+    out_a, out_b = a.step(np.full((4, 10), -0.2)), b.step(np.full((4, 10), -0.2))
+    for x, y in zip(out_a[:6], out_b[:6]):
+        assert np.array_equal(x, y)
+    a.close()
+    b.close()

@@ -1,0 +1,89 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from controllers.eco_policy import rewards as R
+from controllers.eco_policy import spec
+
+
+def test_phi_kernel():
+    assert R.phi(np.array([[0.0, 0.0]]), 10)[0] == 1.0
+    assert R.phi(np.array([[0.1, 0.2]]), 10)[0] == pytest.approx(math.exp(-10 * 0.05))
+    assert R.phi(np.array([0.3]), 100)[0] == pytest.approx(math.exp(-9.0))
+
+
+def test_tracking_terms():
+    cmd = np.array([[0.1, 0.0]])
+    assert R.tracking_lin_vel(cmd, np.array([[0.1, 0.0]]))[0] == 1.0
+    assert R.tracking_lin_vel(cmd, np.array([[0.0, 0.0]]))[0] == pytest.approx(math.exp(-0.1))
+    assert R.tracking_ang_vel(np.array([0.5]), np.array([0.0]))[0] == pytest.approx(math.exp(-2.5))
+
+
+def test_foot_terms():
+    air = np.array([[0.3, 0.7]])
+    first = np.array([[True, True]])
+    assert R.foot_air_time(air, first)[0] == pytest.approx(0.8)
+    assert R.foot_air_time(air, ~first)[0] == 0.0
+    vel = np.array([[[0.04, 0.0], [0.0, 0.0]]])
+    assert R.foot_contact_velocity(vel, np.array([[True, True]]))[0] == pytest.approx(0.2)
+    heights = np.array([[0.031, 0.0]])
+    swing = np.array([[True, False]])
+    assert R.foot_clearance(heights, swing)[0] == 1.0
+    assert R.foot_clearance(np.array([[0.05, 0.03]]), swing)[0] == 0.0
+    contact, stance = np.array([[True, False]]), np.array([[True, True]])
+    assert R.foot_contact_number(contact, stance)[0] == 0.5
+    assert R.foot_contact_forces(np.array([[60.0, 40.0]]))[0] == pytest.approx(10.0)
+
+
+def test_posture_terms():
+    assert R.base_orientation(np.zeros((1, 2)), np.zeros((1, 2)))[0] == 1.0
+    assert R.default_joint_pos(np.array([[0.1, 0, 0, 0]]), np.zeros(4))[0] == pytest.approx(math.exp(-1.0))
+    assert R.base_height(np.array([0.45]))[0] == 1.0
+    assert R.base_height(np.array([0.35]))[0] == pytest.approx(math.exp(-1.0))
+    assert R.self_collision(np.array([0.0, 2.0])).tolist() == [0.0, 1.0]
+    a, a1, a2 = np.ones((1, 10)), np.zeros((1, 10)), np.zeros((1, 10))
+    assert R.action_smoothness(a, a1, a2)[0] == pytest.approx(10 + 10 + 0.5)
+
+
+def test_total_reward_scaling_and_clipping():
+    terms = {"a": np.array([1.0, 1.0]), "b": np.array([0.0, 3.0])}
+    scales = {"a": 1.0, "b": -1.0}
+    assert R.total_reward(terms, scales, 0.01, only_positive=False).tolist() == pytest.approx([0.01, -0.02])
+    assert R.total_reward(terms, scales, 0.01, only_positive=True).tolist() == pytest.approx([0.01, 0.0])
+
+
+def test_reward_sets_have_the_papers_scales():
+    assert len(R.PAPER.scales) == 12
+    assert R.PAPER.scales["tracking_lin_vel"] == 1.2 and R.PAPER.scales["action_smoothness"] == -0.002
+    assert set(R.PAPER.scales) <= set(R.AUTHORS.scales)
+
+
+def test_mirror_maps_are_involutions():
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(5, 15 * spec.OBS_FRAME))
+    act = rng.normal(size=(5, 10))
+    assert np.allclose(spec.mirror_obs(spec.mirror_obs(obs)), obs)
+    assert np.allclose(spec.mirror_action(spec.mirror_action(act)), act)
+    t = torch.as_tensor(obs)
+    assert torch.allclose(spec.mirror_obs(t), torch.as_tensor(spec.mirror_obs(obs)))
+
+
+def test_symmetric_policy_has_zero_mirror_cost():
+    """pi(s) = f(s) + Psi_a(f(Psi_o(s))) is symmetric by construction for any f."""
+    torch.manual_seed(0)
+    f = torch.nn.Linear(spec.OBS_FRAME * 2, 10)
+    sym = lambda s: f(s) + spec.mirror_action(f(spec.mirror_obs(s)))
+    s = torch.randn(64, spec.OBS_FRAME * 2)
+    cost = ((sym(s) - spec.mirror_action(sym(spec.mirror_obs(s)))) ** 2).sum(-1).mean()
+    assert float(cost.detach()) < 1e-10
+    asym = ((f(s) - spec.mirror_action(f(spec.mirror_obs(s)))) ** 2).sum(-1).mean()
+    assert float(asym.detach()) > 1e-3
+
+
+def test_stance_and_reference_are_mirror_images_half_a_cycle_apart():
+    phase = np.linspace(0, 1, 50, endpoint=False)
+    assert np.array_equal(spec.stance_mask(phase + 0.5)[:, ::-1], spec.stance_mask(phase))
+    ref, ref_half = spec.stepping_reference(phase), spec.stepping_reference(phase + 0.5)
+    assert np.allclose(spec.mirror_action(ref_half), ref)

@@ -1,0 +1,78 @@
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from controllers.eco_policy.algorithms import ALGORITHMS
+from controllers.eco_policy.policy import CheckpointError, PolicyController, export, load_checkpoint
+from controllers.eco_policy.train import main as train_main
+from sim.harness import EpisodeConfig, VelocityCommand, run_episode
+
+SMALL = ["--num-envs", "64", "--steps-per-env", "8", "--actor-hidden", "32", "32", "--critic-hidden", "32", "32",
+         "--no-progress"]
+TIMING = {"wall_s", "steps_per_s"}
+
+
+def rows(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_two_iterations_of_every_algorithm(tmp_path, algo):
+    out = tmp_path / algo
+    assert train_main(["--algo", algo, "--iterations", "2", "--out", str(out), *SMALL]) == 0
+    log = rows(out / "progress.csv")
+    assert [r["iteration"] for r in log] == ["1", "2"]
+    assert all(np.isfinite(float(r["energy_cost_w"])) for r in log)
+    assert "reward/tracking_lin_vel" in log[0]
+    policy, cfg = load_checkpoint(out / "checkpoint.pt")
+    assert cfg["algo"]["algo"] == algo
+    assert (out / "tb").is_dir()
+
+
+def test_resume_reproduces_the_uninterrupted_run(tmp_path):
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert train_main(["--algo", "eco", "--iterations", "3", "--seed", "5", "--out", str(full), *SMALL]) == 0
+    assert train_main(["--algo", "eco", "--iterations", "2", "--seed", "5", "--out", str(part), *SMALL]) == 0
+    assert train_main(["--resume", str(part), "--iterations", "3", "--no-progress"]) == 0
+    a, b = rows(full / "progress.csv"), rows(part / "progress.csv")
+    assert len(a) == len(b) == 3
+    for key in a[2]:
+        if key not in TIMING:
+            assert float(a[2][key]) == pytest.approx(float(b[2][key]), rel=1e-6, abs=1e-9, nan_ok=True), key
+    pa = torch.load(full / "checkpoint.pt", weights_only=False)["policy"]
+    pb = torch.load(part / "checkpoint.pt", weights_only=False)["policy"]
+    assert all(torch.allclose(pa[k], pb[k], atol=1e-6) for k in pa)
+
+
+def test_policy_controller_runs_in_the_harness_and_exports(tmp_path):
+    out = tmp_path / "run"
+    assert train_main(["--algo", "ppo", "--iterations", "1", "--out", str(out), *SMALL]) == 0
+    controller = PolicyController("ppo", checkpoint=out / "checkpoint.pt")
+    result = run_episode(controller, EpisodeConfig(duration_s=0.5, command=VelocityCommand.constant(0.1)))
+    assert len(result.record.t) > 0 and not result.failed
+
+    paths = export(out / "checkpoint.pt", tmp_path / "export")
+    scripted = torch.jit.load(str(paths["torchscript"]))
+    policy, _ = load_checkpoint(out / "checkpoint.pt")
+    obs = torch.randn(3, 15 * 40)
+    from controllers.eco_policy.spec import ACTION_SCALE
+    from sim.robot import NOMINAL_LEG_Q
+
+    expected = torch.as_tensor(NOMINAL_LEG_Q, dtype=torch.float32) + ACTION_SCALE * policy.action_mean(obs).clamp(-18, 18)
+    assert torch.allclose(scripted(obs), expected.detach(), atol=1e-5)
+    assert paths["onnx"].stat().st_size > 0 and paths["spec"].exists()
+
+
+def test_missing_and_corrupt_checkpoints_give_clear_errors(tmp_path):
+    with pytest.raises(CheckpointError, match="not found"):
+        load_checkpoint(tmp_path / "nope.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_checkpoint(bad)
+    torch.save({"something": 1}, tmp_path / "foreign.pt")
+    with pytest.raises(CheckpointError, match="not a bruce-eco-policy"):
+        load_checkpoint(tmp_path / "foreign.pt")
