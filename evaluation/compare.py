@@ -156,6 +156,21 @@ def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> N
     write_text_atomic(out / "report.md", "\n".join(report))
 
 
+def write_figures(out: Path, records: list[dict], args) -> list[Path]:
+    from evaluation.figures import power_bars, trace_figures
+
+    traces = {}
+    for ctrl in args.controller_names:
+        for speed in args.speed_list:
+            for folder, name in (("traces", f"{ctrl}_v{speed:.3f}.npz"), ("records", f"{ctrl}_v{speed:.3f}_run0.npz")):
+                if (out / folder / name).exists():
+                    traces[(ctrl, speed)] = out / folder / name
+    paths = [power_bars(aggregate(records), out / "power.png")] + trace_figures(traces, args.warmup, out)
+    with open(out / "report.md", "a") as fh:
+        fh.write("## Figures\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in paths))
+    return paths
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = parse_args(argv)
@@ -165,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     args.argv = argv
     out = Path(args.out)
     out.mkdir(exist_ok=True)
+    (out / "traces").mkdir(exist_ok=True)
     if args.save_records:
         (out / "records").mkdir(exist_ok=True)
 
@@ -181,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
         for speed in args.speed_list:
             for run in range(args.runs):
                 rec = str(out / "records" / f"{ctrl}_v{speed:.3f}_run{run}.npz") if args.save_records else None
+                if run == 0 and not args.save_records:  # one trace per group for the figures
+                    rec = str(out / "traces" / f"{ctrl}_v{speed:.3f}.npz")
                 specs.append(TrialSpec(controller=ctrl, speed_cmd_mps=speed, run=run, seed=args.seed + run,
                                        duration_s=args.duration, warmup_s=args.warmup, vy_cmd_mps=args.vy,
                                        yaw_rate_cmd_radps=args.yaw_rate, record_path=rec))
@@ -196,11 +214,12 @@ def main(argv: list[str] | None = None) -> int:
 
     run_trials(todo, jobs=args.jobs, desc="compare", on_result=on_result)
     write_summary(out, records, args)
+    figures = write_figures(out, records, args)
     print(format_table(aggregate(records)))
     failed = [r for r in records if r.get("failed")]
     for r in failed:
         print(f"failed: {r['controller']} v={r['speed_cmd_mps']} run {r['run']}: {r['error']}", file=sys.stderr)
-    print(f"results written to {out}/ (summary.json, summary.csv, report.md)")
+    print(f"results written to {out}/ (summary.json, summary.csv, report.md, {', '.join(p.name for p in figures)})")
     return 0
 
 

@@ -7,6 +7,7 @@ they are identical for every controller; each controller is called at its own pe
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import tempfile
@@ -116,6 +117,24 @@ class EpisodeRecord:
         return self.qpos[:, self.leg_qpos_index]
 
 
+SNAPSHOT_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+@dataclass
+class Snapshot:
+    """Everything needed to continue an episode from the physics step ``step`` (just before
+    a push starts): the full MuJoCo integration state, a copy of the controller, and the
+    harness's own state. A trial started from it equals the same trial run from scratch."""
+
+    step: int
+    mj_state: np.ndarray
+    controller: Controller
+    last_cmd: np.ndarray
+    pending: list
+    rng_state: dict
+    command: np.ndarray
+
+
 @dataclass
 class EpisodeResult:
     controller: str
@@ -128,6 +147,7 @@ class EpisodeResult:
     diagnostics: dict
     push_start_s: tuple[float | None, ...]
     total_mass_kg: float
+    snapshot: Snapshot | None = None
 
     @property
     def failed(self) -> bool:
@@ -218,12 +238,19 @@ def _observe(sim: Simulation, rng, noise: SensorNoise | None, last_cmd, command)
                        last_command=last_cmd.copy(), command=command, privileged=privileged)
 
 
-def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation | None = None) -> EpisodeResult:
-    """Run one episode from the nominal standing pose and record every physics step."""
+def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation | None = None, *,
+                start: Snapshot | None = None, snapshot_on_push: bool = False) -> EpisodeResult:
+    """Run one episode from the nominal standing pose and record every physics step.
+
+    ``snapshot_on_push``: stop when the first push is about to start and return the
+    :class:`Snapshot` in ``result.snapshot``. ``start``: continue from such a snapshot
+    (``controller`` is then ignored; a copy of the snapshot's controller runs)."""
     sim = sim or Simulation(config.timestep_s)
     if abs(sim.model.opt.timestep - config.timestep_s) > 1e-15:
         raise ValueError("simulation timestep differs from config.timestep_s")
     rng = np.random.default_rng(config.seed)
+    if start is not None:
+        controller = copy.deepcopy(start.controller)
     sim.configure(controller)
     sim.reset(rng, config.init_joint_noise_rad)
     m, d, idx = sim.model, sim.data, sim.index
@@ -247,11 +274,26 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
         d.ctrl[idx.leg_act] = 0.0
     pending: deque = deque()  # (apply_at_step, ctrl) for action delay
     fell, fall_reason, fall_time, error = False, None, None, None
-    controller.reset(_observe(sim, rng, config.sensor_noise, last_cmd, command))
+    first = 0
+    if start is None:
+        controller.reset(_observe(sim, rng, config.sensor_noise, last_cmd, command))
+    else:
+        mujoco.mj_setState(m, d, start.mj_state, SNAPSHOT_SPEC)  # no mj_forward: it would move the warm-start
+        first, last_cmd, command = start.step, start.last_cmd.copy(), start.command.copy()
+        pending = deque(start.pending)
+        rng.bit_generator.state = start.rng_state
+    snapshot: list[Snapshot] = []
 
-    n = 0
-    for i in range(n_total):
-        if i % ctrl_every == 0:
+    def take_snapshot():
+        state = np.empty(mujoco.mj_stateSize(m, SNAPSHOT_SPEC))
+        mujoco.mj_getState(m, d, state, SNAPSHOT_SPEC)
+        snapshot.append(Snapshot(step=i, mj_state=state, controller=copy.deepcopy(controller), last_cmd=last_cmd.copy(),
+                                 pending=list(pending), rng_state=copy.deepcopy(rng.bit_generator.state),
+                                 command=command.copy()))
+
+    n = first
+    for i in range(first, n_total):
+        if i % ctrl_every == 0 and not (start is not None and i == first):
             command = config.command.at(d.time)
             obs = _observe(sim, rng, config.sensor_noise, last_cmd, command)
             try:
@@ -272,7 +314,9 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
         if pushes:
             contact = foot_in_contact(d.sensordata[idx.sens_touch])
             for p in pushes:
-                p.step(m, d, contact)
+                p.step(m, d, contact, on_fire=take_snapshot if snapshot_on_push and not snapshot else None)
+            if snapshot:
+                break
         t_rec[i] = d.time
         qpos_rec[i] = d.qpos
         qvel_rec[i] = d.qvel
@@ -290,14 +334,16 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
                 if config.stop_on_fall:
                     break
 
+    rows = slice(first, n)
     record = EpisodeRecord(
-        t=t_rec[:n], qpos=qpos_rec[:n], qvel=qvel_rec[:n], tau=sens_rec[:n, idx.sens_tau].copy(),
-        qd_leg=sens_rec[:n, idx.sens_qd].copy(), foot_touch_n=sens_rec[:n, idx.sens_touch].copy(),
-        command=cmd_rec[:n], leg_qpos_index=idx.leg_qpos.copy(),
+        t=t_rec[rows], qpos=qpos_rec[rows], qvel=qvel_rec[rows], tau=sens_rec[rows, idx.sens_tau].copy(),
+        qd_leg=sens_rec[rows, idx.sens_qd].copy(), foot_touch_n=sens_rec[rows, idx.sens_touch].copy(),
+        command=cmd_rec[rows], leg_qpos_index=idx.leg_qpos.copy(),
     )
     d.xfrc_applied[:] = 0.0
     return EpisodeResult(
         controller=controller.name, config=config, record=record, fell=fell, fall_reason=fall_reason,
         fall_time_s=fall_time, error=error, diagnostics=dict(controller.diagnostics()),
         push_start_s=tuple(p.start_s for p in pushes), total_mass_kg=float(m.body_subtreemass[0]),
+        snapshot=snapshot[0] if snapshot else None,
     )

@@ -71,8 +71,9 @@ class PushApplier:
     def done(self) -> bool:
         return self.start_s is not None and self._t >= self.start_s + self.spec.duration_s - 1e-12
 
-    def step(self, model: mujoco.MjModel, data: mujoco.MjData, contact: tuple[bool, bool]) -> None:
-        """Call before each physics step; sets or clears the push wrench for that step."""
+    def step(self, model: mujoco.MjModel, data: mujoco.MjData, contact: tuple[bool, bool], on_fire=None) -> None:
+        """Call before each physics step; sets or clears the push wrench for that step.
+        ``on_fire()`` is called once, just before the push starts (to snapshot the state)."""
         self._t = t = data.time
         spec = self.spec
         if self.start_s is None:
@@ -82,13 +83,17 @@ class PushApplier:
             self._prev_contact = contact
             if not fire:
                 return
+            if on_fire is not None:
+                on_fire()
             self.start_s = t
             angle = heading_yaw(data.qpos[3:7]) + math.radians(spec.direction_deg)
             self.force_world = spec.force_n * np.array([math.cos(angle), math.sin(angle), 0.0])
         wrench = data.xfrc_applied[self.base_body]
         if t < self.start_s + spec.duration_s - 1e-12:
             # xfrc_applied acts at the body CoM: shift the force to the base-link frame origin.
-            lever = data.xpos[self.base_body] - data.xipos[self.base_body]
+            # (lever from the current base orientation, not from data.xpos, which lags a step)
+            lever = np.zeros(3)
+            mujoco.mju_rotVecQuat(lever, -model.body_ipos[self.base_body], data.qpos[3:7])
             wrench[:3] = self.force_world
             wrench[3:] = np.cross(lever, self.force_world)
         else:
