@@ -33,7 +33,20 @@ def available() -> list[str]:
     return sorted(set(_FACTORIES) | set(_LAZY))
 
 
+def is_known(name: str) -> bool:
+    """A registered name, or "package.module:Factory" naming a user's controller class."""
+    return name in _FACTORIES or name in _LAZY or (":" in name and all(name.split(":", 1)))
+
+
 def make(name: str, **kwargs) -> Controller:
+    if ":" in name and name not in _FACTORIES:
+        import importlib
+
+        module, attr = name.split(":", 1)
+        try:
+            return getattr(importlib.import_module(module), attr)(**kwargs)
+        except (ImportError, AttributeError) as exc:
+            raise UnknownControllerError(f"cannot load controller {name!r}: {exc}") from None
     if name not in _FACTORIES and name in _LAZY:
         import importlib
 

@@ -69,7 +69,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         raise UsageError("--controllers is empty; give names such as --controllers stand,zero")
     known = registry.available()
     for name in args.controller_names:
-        if name not in known:
+        if not registry.is_known(name):
             raise UsageError(f"unknown controller {name!r}; available: {', '.join(known)} (fix --controllers)")
     for name in args.controller_names:
         try:

@@ -234,7 +234,7 @@ def main(argv=None) -> int:
 
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     for name in names:
-        if name not in registry.available():
+        if not registry.is_known(name):
             return fail(f"unknown controller {name!r}; available: {', '.join(registry.available())} (fix --controllers)")
         try:
             registry.make(name)

@@ -55,9 +55,9 @@ def test_bisection_brackets_the_threshold():
     assert not push.survives(task, snap, force + 2.0, 0.0)
 
 
-def _sweep(tmp_path, name, jobs):
+def _sweep(tmp_path, name, jobs, controller="tap_test"):
     out = tmp_path / name
-    rc = push.main(["--controllers", "tap_test", "--speed", "0.0", "--durations", "0.1", "--directions", "0,180",
+    rc = push.main(["--controllers", controller, "--speed", "0.0", "--durations", "0.1", "--directions", "0,180",
                     "--max-force", "64", "--resolution", "4", "--warmup", "0.5", "--jobs", str(jobs), "--out", str(out)])
     assert rc == 0
     return out, json.loads((out / "push.json").read_text())
@@ -76,11 +76,20 @@ def test_sweep_outputs_and_parallel_equals_serial(tmp_path):
     assert "3 s after the push" in serial["survival"]
 
 
-def test_ray_executor_gives_the_same_numbers(tmp_path):
-    pytest.importorskip("ray")
-    _, local = _sweep(tmp_path, "local", 1)
+def test_ray_executor_gives_the_same_numbers(tmp_path, monkeypatch):
+    ray = pytest.importorskip("ray")
+    from pathlib import Path
+
+    # Ray workers are fresh interpreters: name the test controller by module path
+    monkeypatch.setenv("PYTHONPATH", str(Path(__file__).resolve().parents[1]))
+    controller = "tests.test_push:Tap"
+    _, local = _sweep(tmp_path, "local", 1, controller)
     out = tmp_path / "ray"
-    rc = push.main(["--controllers", "tap_test", "--speed", "0.0", "--durations", "0.1", "--directions", "0,180",
-                    "--max-force", "64", "--resolution", "4", "--warmup", "0.5", "--executor", "ray", "--out", str(out)])
+    try:
+        rc = push.main(["--controllers", controller, "--speed", "0.0", "--durations", "0.1", "--directions", "0,180",
+                        "--max-force", "64", "--resolution", "4", "--warmup", "0.5", "--executor", "ray",
+                        "--out", str(out)])
+    finally:
+        ray.shutdown()
     assert rc == 0
     assert json.loads((out / "push.json").read_text())["thresholds"] == local["thresholds"]
