@@ -1,0 +1,100 @@
+"""Standing balance with the whole-body QP (torque mode): the low level of the MPC stack.
+
+Tracks a CoM position over the support polygon, an upright base and the nominal leg
+posture with all four foot points in stance. A failed solve falls back to a joint PD hold
+of the nominal pose (a safe torque command), is counted and never raises.
+"""
+
+from __future__ import annotations
+
+import time
+
+import mujoco
+import numpy as np
+
+from controllers.wbc.qp import WbcConfig, WholeBodyQP
+from sim.controller import Observation
+from sim.pinocchio_model import build_pinocchio, q_from_mujoco, v_from_mujoco
+from sim.robot import (ARM_JOINTS, KD_LEG, KP_LEG, LEG_JOINTS, NOMINAL_LEG_Q, TORQUE_LIMIT_NM, RobotIndex,
+                       load_model)
+
+
+def arm_servo_torque(model: mujoco.MjModel, index: RobotIndex, qpos: np.ndarray, qvel: np.ndarray,
+                     ctrl: np.ndarray) -> np.ndarray:
+    """Generalized force of MuJoCo's arm position servos, (nv,) (zero outside the arm dofs)."""
+    tau = np.zeros(model.nv)
+    for a in index.arm_act:
+        j = model.actuator_trnid[a, 0]
+        qa, da = model.jnt_qposadr[j], model.jnt_dofadr[j]
+        kp, kv = model.actuator_gainprm[a, 0], -model.actuator_biasprm[a, 2]
+        force = kp * (ctrl[a] - qpos[qa]) - kv * qvel[da]
+        lo, hi = model.actuator_forcerange[a]
+        tau[da] = np.clip(force, lo, hi)
+    return tau
+
+
+class WbcBalanceController:
+    name = "wbc_balance"
+    command_mode = "torque"
+    kp = None
+    kd = None
+
+    def __init__(self, control_period_s: float = 0.002, solver: str = "osqp", com_kp: float = 60.0,
+                 com_kd: float = 12.0, ori_kp: float = 80.0, ori_kd: float = 12.0, posture_kp: float = 40.0,
+                 posture_kd: float = 4.0):
+        self.control_period_s = control_period_s
+        self.mj = load_model()
+        self.index = RobotIndex.of(self.mj)
+        self.robot = build_pinocchio(self.mj)
+        self.leg_v = self.index.leg_dof  # MuJoCo dof indices == Pinocchio v indices
+        self.qp = WholeBodyQP(self.robot, self.leg_v, WbcConfig(solver=solver), joint_damping=self.mj.dof_damping.copy())
+        self.gains = dict(com_kp=com_kp, com_kd=com_kd, ori_kp=ori_kp, ori_kd=ori_kd, posture_kp=posture_kp,
+                          posture_kd=posture_kd)
+        self.arm_ctrl = np.zeros(self.mj.nu)
+        from sim.robot import NOMINAL_ARM_Q
+
+        self.arm_ctrl[self.index.arm_act] = NOMINAL_ARM_Q
+        self.stats = {"solves": 0, "failures": 0, "solve_time_s": []}
+
+    def reset(self, obs: Observation) -> None:
+        priv = obs.privileged
+        q, v = q_from_mujoco(priv.qpos), v_from_mujoco(priv.qpos, priv.qvel)
+        self.qp.update(q, v)
+        support = self.qp.p_points.mean(axis=0)
+        self.com_target = np.array([support[0], support[1], self.qp.com[2]])
+        self.stats = {"solves": 0, "failures": 0, "solve_time_s": []}
+
+    def fallback(self, obs: Observation) -> np.ndarray:
+        """Safe command: PD hold of the nominal leg pose with the paper's gains."""
+        return np.clip(KP_LEG * (NOMINAL_LEG_Q - obs.q) - KD_LEG * obs.qd, -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM)
+
+    def act(self, obs: Observation) -> np.ndarray:
+        g = self.gains
+        priv = obs.privileged
+        q, v = q_from_mujoco(priv.qpos), v_from_mujoco(priv.qpos, priv.qvel)
+        qp = self.qp
+        qp.update(q, v)
+        com_acc = g["com_kp"] * (self.com_target - qp.com) - g["com_kd"] * qp.com_vel
+        rot_err = np.zeros(3)
+        quat_err = np.zeros(4)
+        mujoco.mju_negQuat(quat_err, priv.qpos[3:7])
+        mujoco.mju_quat2Vel(rot_err, quat_err, 1.0)  # rotation taking the base back to upright (base frame)
+        ang_vel_world = qp.R_base @ v[3:6]
+        ori_acc = g["ori_kp"] * (qp.R_base @ rot_err) - g["ori_kd"] * ang_vel_world
+        posture = g["posture_kp"] * (NOMINAL_LEG_Q - obs.q) - g["posture_kd"] * obs.qd
+        tasks = [qp.com_task(com_acc, 100.0), qp.base_orientation_task(ori_acc, 10.0),
+                 qp.posture_task(self.leg_v, posture, 0.1)]
+        tau_ext = arm_servo_torque(self.mj, self.index, priv.qpos, priv.qvel, self.arm_ctrl)
+        problem = qp.build(tasks, np.ones(4, dtype=bool), tau_ext)
+        sol = qp.solve(problem, tau_ext)
+        self.stats["solves"] += 1
+        self.stats["solve_time_s"].append(sol.solve_time_s)
+        if not sol.ok:
+            self.stats["failures"] += 1
+            return self.fallback(obs)
+        return np.clip(sol.tau[self.leg_v - 6], -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM)
+
+    def diagnostics(self) -> dict:
+        times = np.array(self.stats["solve_time_s"]) if self.stats["solve_time_s"] else np.zeros(1)
+        return {"qp_solves": self.stats["solves"], "qp_failures": self.stats["failures"],
+                "qp_solve_time_mean_s": float(times.mean()), "qp_solve_time_p99_s": float(np.percentile(times, 99))}
