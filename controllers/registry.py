@@ -61,6 +61,8 @@ def _register_builtins() -> None:
 
     register("stand", basic.StandController)
     register("zero", basic.ZeroTorqueController)
+    register_lazy("mpc", "controllers.mpc")
+    register_lazy("wbc_balance", "controllers.wbc")
     for name in ("ppo", "eco", "policy"):
         register_lazy(name, "controllers.eco_policy.policy")
     checkpoints = Path(__file__).resolve().parent / "eco_policy" / "checkpoints"

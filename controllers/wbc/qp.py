@@ -178,7 +178,7 @@ class WholeBodyQP:
 
         cfg = self.cfg
         start = time.perf_counter()
-        kwargs = {"eps_abs": cfg.eps, "eps_rel": cfg.eps, "polish": True} if cfg.solver == "osqp" else {"eps_abs": cfg.eps}
+        kwargs = {"eps_abs": cfg.eps, "eps_rel": cfg.eps, "polish": True, "verbose": False} if cfg.solver == "osqp" else {"eps_abs": cfg.eps}
         try:
             sol = qpsolvers.solve_problem(problem, solver=cfg.solver, initvals=self._warm, **kwargs)
             x, found = sol.x, sol.found

@@ -1,0 +1,54 @@
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from controllers.mpc.dcm import StepConfig, dcm, dcm_at, lipm_com, omega, plan_footsteps
+
+warnings.filterwarnings("ignore")
+
+
+def test_dcm_prediction_matches_integrated_lipm():
+    w = omega(0.39)
+    c0, v0, p = np.array([0.01, 0.02]), np.array([0.1, -0.05]), np.array([0.0, 0.0])
+    c, v, dt = c0.copy(), v0.copy(), 1e-5
+    for _ in range(int(0.2 / dt)):
+        a = w * w * (c - p)
+        c, v = c + v * dt + 0.5 * a * dt * dt, v + a * dt
+    c_closed, v_closed = lipm_com(0.2, c0, v0, p, w)
+    assert np.allclose(c, c_closed, atol=1e-6) and np.allclose(v, v_closed, atol=1e-5)
+    assert np.allclose(dcm(c_closed, v_closed, w), dcm_at(0.2, dcm(c0, v0, w), p, w), atol=1e-9)
+
+
+def test_plan_dcm_ends_follow_the_closed_form():
+    cfg = StepConfig()
+    w = omega(cfg.z0_m)
+    xi, stance = np.array([0.02, 0.03]), np.array([0.0, 0.075])
+    plan = plan_footsteps(xi, stance, True, 0.1, np.array([0.1, 0.0]), 0.0, cfg)
+    assert plan.status == "solved"
+    assert np.allclose(plan.dcm_end[0], dcm_at(0.1, xi, stance, w))
+    for i in range(cfg.horizon_steps):
+        assert np.allclose(plan.dcm_end[i + 1], dcm_at(cfg.step_time_s, plan.dcm_end[i], plan.footsteps[i], w), atol=1e-9)
+    # alternating sides, within reachability
+    assert plan.footsteps[0][1] < stance[1] - cfg.lateral_min_m + 1e-9
+    assert np.all(np.abs(np.diff(np.vstack([stance, plan.footsteps])[:, 0])) <= cfg.max_step_length_m + 1e-9)
+
+
+def test_a_push_moves_the_next_footstep():
+    cfg = StepConfig()
+    stance = np.array([0.0, 0.075])
+    calm = plan_footsteps(np.array([0.0, 0.04]), stance, True, 0.1, np.zeros(2), 0.0, cfg)
+    pushed = plan_footsteps(np.array([0.0, 0.0]), stance, True, 0.1, np.zeros(2), 0.0, cfg)  # DCM pushed right
+    assert pushed.footsteps[0][1] < calm.footsteps[0][1] - 0.02
+
+
+def test_mpc_walks_forward_in_the_harness():
+    from controllers.registry import make
+    from sim.harness import EpisodeConfig, VelocityCommand, run_episode
+
+    result = run_episode(make("mpc"), EpisodeConfig(duration_s=3.0, command=VelocityCommand.constant(0.1)))
+    assert not result.fell and not result.failed
+    d = result.diagnostics
+    assert d["steps"] >= 8 and d["qp_failures"] <= 0.05 * d["qp_solves"]
+    assert result.record.base_pos[-1, 0] - result.record.base_pos[0, 0] > 0.05
