@@ -1,0 +1,193 @@
+"""Training studies of the paper, planned as training runs and plotted from their logs.
+
+    python -m evaluation.studies plan algorithms --seeds 0,1,2 --iterations 1500 --logdir runs/studies [--run]
+    python -m evaluation.studies plan energy-coef --coefs 0.001,0.01,0.03 ...
+    python -m evaluation.studies plan threshold --thresholds 20,40,60,80,100 ...
+    python -m evaluation.studies plan lambda-lr --lrs 1e-3,1e-2,1e-1 ...
+    python -m evaluation.studies plot runs/studies --out figures/
+
+``plan`` prints one training command per run (folder ``<logdir>/<study>/<label>/seed<k>``)
+and with ``--run`` executes them (``--jobs`` at a time, or on Ray with ``--executor ray``);
+runs already finished are skipped. ``plot`` draws, for every study folder it finds, the
+training curves as mean ± std over seeds per label (reward, episode length, energy and
+mirror cost), and for the threshold study the final energy and episode length against
+the threshold. Missing runs are skipped with a note.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shlex
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from evaluation.curves import read_progress
+
+STUDIES = ("algorithms", "energy-coef", "threshold", "lambda-lr")
+CURVES = (("reward_per_step", "reward per step"), ("episode_length_s", "episode length [s]"),
+          ("energy_cost_w", "energy cost [W]"), ("mirror_cost", "mirror cost"))
+
+
+def plan(study: str, args) -> list[tuple[Path, list[str]]]:
+    """(run folder, train argv) for every run of the study."""
+    base = ["--speed", str(args.speed), "--iterations", str(args.iterations), "--num-envs", str(args.num_envs),
+            "--no-progress"] + shlex.split(args.extra or "")
+    variants: list[tuple[str, list[str]]]
+    if study == "algorithms":
+        variants = [(a, ["--algo", a]) for a in args.algos.split(",")]
+    elif study == "energy-coef":
+        variants = [(f"mu{c}", ["--algo", "ppo", "--energy-coef", c]) for c in args.coefs.split(",")]
+    elif study == "threshold":
+        variants = [(f"b{t}J", ["--algo", "eco", "--energy-threshold", t]) for t in args.thresholds.split(",")]
+    elif study == "lambda-lr":
+        variants = [(f"lr{x}", ["--algo", "eco", "--lambda-lr", x]) for x in args.lrs.split(",")]
+    else:
+        raise ValueError(f"unknown study {study!r}; choose from {', '.join(STUDIES)}")
+    runs = []
+    for label, extra in variants:
+        for seed in (int(s) for s in args.seeds.split(",")):
+            out = Path(args.logdir) / study / label / f"seed{seed}"
+            runs.append((out, [*extra, *base, "--seed", str(seed), "--out", str(out)]))
+    return runs
+
+
+def _train(argv: list[str]) -> int:
+    return subprocess.call([sys.executable, "-m", "controllers.eco_policy.train", *argv])
+
+
+def run_planned(runs, jobs: int, executor: str) -> None:
+    todo = [(out, argv) for out, argv in runs if not (out / "checkpoint.pt").exists()]
+    for out, _ in todo:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    if executor == "ray":
+        import ray
+
+        ray.init(ignore_reinit_error=True)
+        ray.get([ray.remote(_train).remote(argv) for _, argv in todo])
+        return
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        list(pool.map(_train, [argv for _, argv in todo]))
+
+
+def collect(study_dir: Path) -> dict[str, list[dict]]:
+    """label -> list of progress dicts (one per seed that has logged anything)."""
+    out = {}
+    for label_dir in sorted(p for p in study_dir.iterdir() if p.is_dir()):
+        runs = [read_progress(s) for s in sorted(label_dir.iterdir()) if (s / "progress.csv").exists()]
+        runs = [r for r in runs if r]
+        if runs:
+            out[label_dir.name] = runs
+    return out
+
+
+def mean_std(runs: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n = min(len(r["iteration"]) for r in runs)
+    x = np.array(runs[0]["iteration"][:n])
+    ys = np.array([r[key][:n] for r in runs], dtype=float)
+    return x, np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
+
+
+def plot_study(study_dir: Path, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = collect(study_dir)
+    if not data:
+        print(f"note: {study_dir} has no runs with progress.csv; skipped")
+        return []
+    paths = []
+    fig, axes = plt.subplots(1, len(CURVES), figsize=(4.2 * len(CURVES), 3.6))
+    for label, runs in data.items():
+        for ax, (key, title) in zip(axes, CURVES):
+            if key not in runs[0]:
+                continue
+            x, m, s = mean_std(runs, key)
+            ax.plot(x, m, label=f"{label} (n={len(runs)})")
+            ax.fill_between(x, m - s, m + s, alpha=0.2)
+    for ax, (_, title) in zip(axes, CURVES):
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"study: {study_dir.name} (mean ± std over seeds)")
+    fig.tight_layout()
+    paths.append(out / f"study_{study_dir.name}.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    if study_dir.name == "threshold":
+        labels = sorted(data, key=lambda l: float(l.strip("bJ")))
+        thr = [float(l.strip("bJ")) for l in labels]
+        final = lambda key: [np.nanmean([r[key][-1] for r in data[l]]) for l in labels]
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
+        a1.plot(thr, np.array(final("energy_cost_w")) * 24.0, "o-", label="measured")
+        a1.plot(thr, thr, "k--", lw=0.8, label="threshold")
+        a1.set_xlabel("energy threshold b1 [J per 24 s]")
+        a1.set_ylabel("final energy per 24 s [J]")
+        a1.legend(fontsize=8)
+        a2.plot(thr, np.array(final("episode_length_s")) / 24.0, "o-")
+        a2.set_xlabel("energy threshold b1 [J per 24 s]")
+        a2.set_ylabel("normalized episode length")
+        for a in (a1, a2):
+            a.grid(alpha=0.3)
+        fig.tight_layout()
+        paths.append(out / "study_threshold_search.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m evaluation.studies", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    pp = sub.add_parser("plan", help="print (and with --run launch) the training runs of a study")
+    pp.add_argument("study", choices=STUDIES)
+    pp.add_argument("--logdir", default="runs/studies")
+    pp.add_argument("--seeds", default="0,1,2")
+    pp.add_argument("--iterations", type=int, default=1500)
+    pp.add_argument("--num-envs", type=int, default=1024)
+    pp.add_argument("--speed", type=float, default=0.1)
+    pp.add_argument("--algos", default="ppo,eco,p3o,ipo,crpo")
+    pp.add_argument("--coefs", default="0.001,0.01,0.03")
+    pp.add_argument("--thresholds", default="20,40,60,80,100")
+    pp.add_argument("--lrs", default="1e-3,1e-2,1e-1")
+    pp.add_argument("--extra", default="", help="more train arguments, quoted")
+    pp.add_argument("--run", action="store_true")
+    pp.add_argument("--jobs", type=int, default=1)
+    pp.add_argument("--executor", choices=("local", "ray"), default="local")
+    pl = sub.add_parser("plot", help="draw the figures of every study found under LOGDIR")
+    pl.add_argument("logdir")
+    pl.add_argument("--out", default=None, help="folder for the PNGs (default: LOGDIR)")
+    args = p.parse_args(argv)
+
+    if args.cmd == "plan":
+        runs = plan(args.study, args)
+        for out, train_argv in runs:
+            print("python -m controllers.eco_policy.train " + " ".join(shlex.quote(a) for a in train_argv))
+        if args.run:
+            run_planned(runs, args.jobs, args.executor)
+        return 0
+    logdir = Path(args.logdir)
+    if not logdir.is_dir():
+        print(f"error: {logdir} is not a folder", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else logdir
+    out.mkdir(parents=True, exist_ok=True)
+    found = [d for d in sorted(logdir.iterdir()) if d.is_dir() and d.name in STUDIES]
+    if not found:
+        print(f"note: no study folders ({', '.join(STUDIES)}) under {logdir}")
+    for d in found:
+        for path in plot_study(d, out):
+            print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
