@@ -287,7 +287,7 @@ def build_config(args) -> TrainConfig:
         reward_scales_override=overrides, episode_length_s=episode_s,
         randomization=Randomization() if not args.no_randomization else Randomization.off(),
         perturbations=Perturbations() if not args.no_pushes else Perturbations.off(),
-        noise=ObsNoise() if not args.no_noise else ObsNoise.off(), nthread=args.threads,
+        noise=ObsNoise() if not args.no_noise else ObsNoise.off(), nthread=args.threads, obs_frames=args.obs_frames,
     )
     algo = AlgoConfig(algo=args.algo, energy_limit_w=threshold_j / episode_s, learning_rate=args.learning_rate,
                       init_std=args.init_std, lambda_lr=args.lambda_lr, actor_hidden=tuple(args.actor_hidden),
@@ -324,6 +324,7 @@ def main(argv=None) -> int:
     p.add_argument("--critic-hidden", type=int, nargs="+", default=[512, 256, 128])
     p.add_argument("--cost-critic", action="store_true", help="learn a cost value function instead of Monte Carlo")
     p.add_argument("--reward-set", default="paper", choices=("paper", "authors"))
+    p.add_argument("--obs-frames", type=int, default=15, help="stacked policy frames (paper: 15)")
     p.add_argument("--reference-fade", type=_pair, default=(200, 500),
                    help="stepping reference at full weight until iteration A, faded to zero at iteration B (0,0: off)")
     p.add_argument("--no-randomization", action="store_true")
