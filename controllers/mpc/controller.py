@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 
-import mujoco
 import numpy as np
 
 from controllers.mpc.dcm import StepConfig, omega, plan_footsteps
@@ -126,11 +125,7 @@ class MpcController:
             com_acc[:2] = 40.0 * (cop - com[:2]) - 10.0 * com_vel[:2]
         com_acc[2] = 100.0 * (self.z_com - com[2]) - 20.0 * com_vel[2]
         tasks.append(qp.com_task(com_acc, 100.0))
-        rot_err, quat_err = np.zeros(3), np.zeros(4)
-        mujoco.mju_negQuat(quat_err, self.qpos[3:7])
-        mujoco.mju_quat2Vel(rot_err, quat_err, 1.0)
-        ang_vel_world = qp.R_base @ self.v[3:6]
-        tasks.append(qp.base_orientation_task(100.0 * (qp.R_base @ rot_err) - 20.0 * ang_vel_world, 10.0))
+        tasks.append(qp.upright_task(100.0, 20.0, 10.0))
         posture = 40.0 * (NOMINAL_LEG_Q - obs.q) - 4.0 * obs.qd
         tasks.append(qp.posture_task(self.leg_v, posture, 0.05))
         tau_ext = arm_servo_torque(self.mj, self.index, self.qpos, self.qvel, self.arm_ctrl)

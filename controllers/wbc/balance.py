@@ -75,14 +75,8 @@ class WbcBalanceController:
         qp = self.qp
         qp.update(q, v)
         com_acc = g["com_kp"] * (self.com_target - qp.com) - g["com_kd"] * qp.com_vel
-        rot_err = np.zeros(3)
-        quat_err = np.zeros(4)
-        mujoco.mju_negQuat(quat_err, priv.qpos[3:7])
-        mujoco.mju_quat2Vel(rot_err, quat_err, 1.0)  # rotation taking the base back to upright (base frame)
-        ang_vel_world = qp.R_base @ v[3:6]
-        ori_acc = g["ori_kp"] * (qp.R_base @ rot_err) - g["ori_kd"] * ang_vel_world
         posture = g["posture_kp"] * (NOMINAL_LEG_Q - obs.q) - g["posture_kd"] * obs.qd
-        tasks = [qp.com_task(com_acc, 100.0), qp.base_orientation_task(ori_acc, 10.0),
+        tasks = [qp.com_task(com_acc, 100.0), qp.upright_task(g["ori_kp"], g["ori_kd"], 10.0),
                  qp.posture_task(self.leg_v, posture, 0.1)]
         tau_ext = arm_servo_torque(self.mj, self.index, priv.qpos, priv.qvel, self.arm_ctrl)
         problem = qp.build(tasks, np.ones(4, dtype=bool), tau_ext)

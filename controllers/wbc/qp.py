@@ -106,6 +106,12 @@ class WholeBodyQP:
         A[:, 3:6] = self.R_base
         return Task("base_orientation", A, ang_acc_des_world, weight)
 
+    def upright_task(self, kp: float, kd: float, weight: float) -> Task:
+        """Base orientation PD towards upright with zero yaw (uses the last ``update``)."""
+        rot_err = -pin.log3(self.R_base)  # rotation vector taking the base back to identity
+        ang_vel_world = self.R_base @ self.v[3:6]
+        return self.base_orientation_task(kp * rot_err - kd * ang_vel_world, weight)
+
     def point_task(self, k: int, acc_des: np.ndarray, weight: float, name: str = "swing") -> Task:
         A = np.zeros((3, self.nx))
         A[:, : self.nv] = self.J_points[k]
