@@ -174,7 +174,8 @@ def polar_plot(rows: list[dict], duration_s: float, path: Path, max_force_n: flo
         ax.plot(angles, forces, marker="o", label=ctrl)
     ax.set_theta_zero_location("N")  # 0 deg = forward, counter-clockwise
     ax.set_rlim(0, max_force_n)
-    ax.set_title(f"largest survived push [N], {duration_s:g} s pushes\n(0° = forward, counter-clockwise)", fontsize=10)
+    ax.set_title(f"largest survived push [N], {duration_s:g} s pushes (impulse [N s] = N x {duration_s:g})\n"
+                 "0° = forward, counter-clockwise; survival: no fall for 3 s after the push", fontsize=9)
     ax.legend(loc="lower left", bbox_to_anchor=(-0.15, -0.15), fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
