@@ -57,6 +57,7 @@ class MpcController:
         self.swing_start_xy = None
         self.target = None
         self.ticks = 0
+        self.yaw_des = 0.0
         self.stats = {"solves": 0, "failures": 0, "plan_failures": 0, "steps": 0, "early_touchdowns": 0,
                       "late_touchdowns": 0, "solve_time_s": []}
 
@@ -125,7 +126,9 @@ class MpcController:
             com_acc[:2] = 40.0 * (cop - com[:2]) - 10.0 * com_vel[:2]
         com_acc[2] = 100.0 * (self.z_com - com[2]) - 20.0 * com_vel[2]
         tasks.append(qp.com_task(com_acc, 100.0))
-        tasks.append(qp.upright_task(100.0, 20.0, 10.0))
+        yaw_rate = float(obs.command[2]) if t >= self.stand_before_s else 0.0
+        self.yaw_des += yaw_rate * self.control_period_s
+        tasks.append(qp.upright_task(100.0, 20.0, 10.0, self.yaw_des, yaw_rate))
         posture = 40.0 * (NOMINAL_LEG_Q - obs.q) - 4.0 * obs.qd
         tasks.append(qp.posture_task(self.leg_v, posture, 0.05))
         tau_ext = arm_servo_torque(self.mj, self.index, self.qpos, self.qvel, self.arm_ctrl)
@@ -142,11 +145,12 @@ class MpcController:
         swing = 1 - self.stance
         self.step_start = t
         self.swing_start = [self.qp.p_points[k].copy() for k in self.foot_points(swing)]
+        self.swing_start_yaw = self.yaw_des
         self.target = None
         self.stats["steps"] += 1
 
     def _plan(self, xi: np.ndarray, t_remaining: float, command: np.ndarray) -> None:
-        yaw = 0.0
+        yaw = self.yaw_des
         plan = plan_footsteps(xi, self.foot_center(self.stance)[:2], self.stance == LEFT, t_remaining,
                               command[:2], yaw, self.step_cfg)
         if plan.status != "solved":
@@ -170,7 +174,9 @@ class MpcController:
         start_center = 0.5 * (self.swing_start[0] + self.swing_start[1])
         tasks = []
         for j, k in enumerate(self.foot_points(swing)):
-            offset = self.swing_start[j][:2] - start_center[:2]
+            turn = self.yaw_des - self.swing_start_yaw  # the swing foot turns with the heading
+            c, sn = math.cos(turn), math.sin(turn)
+            offset = np.array([[c, -sn], [sn, c]]) @ (self.swing_start[j][:2] - start_center[:2])
             goal = self.target + offset
             p_ref = np.empty(3)
             v_ref = np.empty(3)

@@ -106,11 +106,13 @@ class WholeBodyQP:
         A[:, 3:6] = self.R_base
         return Task("base_orientation", A, ang_acc_des_world, weight)
 
-    def upright_task(self, kp: float, kd: float, weight: float) -> Task:
-        """Base orientation PD towards upright with zero yaw (uses the last ``update``)."""
-        rot_err = -pin.log3(self.R_base)  # rotation vector taking the base back to identity
+    def upright_task(self, kp: float, kd: float, weight: float, yaw: float = 0.0, yaw_rate: float = 0.0) -> Task:
+        """Base orientation PD towards upright with heading ``yaw`` (uses the last ``update``)."""
+        c, s = np.cos(yaw), np.sin(yaw)
+        R_des = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        rot_err = pin.log3(R_des @ self.R_base.T)  # world-frame rotation vector to the target
         ang_vel_world = self.R_base @ self.v[3:6]
-        return self.base_orientation_task(kp * rot_err - kd * ang_vel_world, weight)
+        return self.base_orientation_task(kp * rot_err - kd * (ang_vel_world - [0.0, 0.0, yaw_rate]), weight)
 
     def point_task(self, k: int, acc_des: np.ndarray, weight: float, name: str = "swing") -> Task:
         A = np.zeros((3, self.nx))
