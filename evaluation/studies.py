@@ -17,7 +17,6 @@ the threshold. Missing runs are skipped with a note.
 from __future__ import annotations
 
 import argparse
-import math
 import shlex
 import subprocess
 import sys

@@ -1,8 +1,6 @@
-import math
 import warnings
 
 import numpy as np
-import pytest
 
 from controllers.mpc.dcm import StepConfig, dcm, dcm_at, lipm_com, omega, plan_footsteps
 

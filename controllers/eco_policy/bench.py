@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import mujoco
 import numpy as np
 import torch
 

@@ -12,7 +12,6 @@ Time-outs (24 s) are reported separately from falls so the learner can bootstrap
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass, field
 
 import mujoco

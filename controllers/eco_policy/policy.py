@@ -139,7 +139,8 @@ def register_all() -> None:
     """Register ``ppo``, ``eco``, one name per other checkpoint folder, and ``policy``."""
     from controllers import registry
 
-    names = {"ppo", "eco"} | ({p.name for p in CHECKPOINT_DIR.iterdir() if p.is_dir()} if CHECKPOINT_DIR.is_dir() else set())
+    found = {p.name for p in CHECKPOINT_DIR.iterdir() if p.is_dir() and checkpoints_for(p.name)} if CHECKPOINT_DIR.is_dir() else set()
+    names = {"ppo", "eco"} | found
     for name in sorted(names):
         registry.register(name, factory(name), overwrite=True)
     registry.register("policy", lambda checkpoint=None: PolicyController("policy", checkpoint=checkpoint), overwrite=True)

@@ -127,9 +127,8 @@ def plan_footsteps(xi: np.ndarray, stance: np.ndarray, stance_is_left: bool, t_r
     for i in range(n):
         next_is_left = not prev_foot_is_left
         sgn = 1.0 if next_is_left else -1.0
-        rows = np.zeros((4, nx))
-        for k, (vec, lo, hi) in enumerate(((fwd, -cfg.max_step_length_m, cfg.max_step_length_m),
-                                           (sgn * side, cfg.lateral_min_m, cfg.lateral_max_m))):
+        for vec, lo, hi in ((fwd, -cfg.max_step_length_m, cfg.max_step_length_m),
+                            (sgn * side, cfg.lateral_min_m, cfg.lateral_max_m)):
             row = np.zeros(nx)
             row[2 * i : 2 * i + 2] = vec
             const = 0.0

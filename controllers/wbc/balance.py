@@ -7,7 +7,6 @@ of the nominal pose (a safe torque command), is counted and never raises.
 
 from __future__ import annotations
 
-import time
 
 import mujoco
 import numpy as np
@@ -15,7 +14,7 @@ import numpy as np
 from controllers.wbc.qp import WbcConfig, WholeBodyQP
 from sim.controller import Observation
 from sim.pinocchio_model import build_pinocchio, q_from_mujoco, v_from_mujoco
-from sim.robot import (ARM_JOINTS, KD_LEG, KP_LEG, LEG_JOINTS, NOMINAL_LEG_Q, TORQUE_LIMIT_NM, RobotIndex,
+from sim.robot import (KD_LEG, KP_LEG, NOMINAL_ARM_Q, NOMINAL_LEG_Q, TORQUE_LIMIT_NM, RobotIndex,
                        load_model)
 
 
@@ -51,8 +50,6 @@ class WbcBalanceController:
         self.gains = dict(com_kp=com_kp, com_kd=com_kd, ori_kp=ori_kp, ori_kd=ori_kd, posture_kp=posture_kp,
                           posture_kd=posture_kd)
         self.arm_ctrl = np.zeros(self.mj.nu)
-        from sim.robot import NOMINAL_ARM_Q
-
         self.arm_ctrl[self.index.arm_act] = NOMINAL_ARM_Q
         self.stats = {"solves": 0, "failures": 0, "solve_time_s": []}
 
