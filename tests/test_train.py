@@ -76,3 +76,18 @@ def test_missing_and_corrupt_checkpoints_give_clear_errors(tmp_path):
     torch.save({"something": 1}, tmp_path / "foreign.pt")
     with pytest.raises(CheckpointError, match="not a bruce-eco-policy"):
         load_checkpoint(tmp_path / "foreign.pt")
+
+
+def test_resume_with_another_reward_set_widens_the_log(tmp_path):
+    import json
+
+    out = tmp_path / "run"
+    assert train_main(["--algo", "ppo", "--iterations", "2", "--out", str(out), *SMALL]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    cfg["env"]["reward_set"] = "authors"
+    (out / "config.json").write_text(json.dumps(cfg))
+    assert train_main(["--resume", str(out), "--iterations", "3", "--no-progress"]) == 0
+    log = rows(out / "progress.csv")
+    assert [r["iteration"] for r in log] == ["1", "2", "3"]
+    assert log[0]["reward/low_speed"] == "" and log[2]["reward/low_speed"] != ""
+    assert float(log[2]["reward/tracking_lin_vel"]) == pytest.approx(float(log[2]["reward/tracking_lin_vel"]))

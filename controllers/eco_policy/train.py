@@ -205,13 +205,25 @@ class Trainer:
     # ------------------------------------------------------------------ logging and checkpoints
     def _log(self, row: dict, terms: dict) -> None:
         path = self.out / "progress.csv"
-        new = not path.exists()
+        record = {**row, **{f"reward/{k}": v for k, v in terms.items()}}
+        fields = list(self.CSV_FIELDS) + [f"reward/{k}" for k in sorted(terms)]
+        if path.exists():
+            with open(path, newline="") as fh:
+                header = next(csv.reader(fh), [])
+            if set(fields) - set(header):  # e.g. a resumed run with another reward set: widen the file
+                with open(path, newline="") as fh:
+                    old = list(csv.DictReader(fh))
+                header += [f for f in fields if f not in header]
+                with open(path, "w", newline="") as fh:
+                    w = csv.DictWriter(fh, fieldnames=header)
+                    w.writeheader()
+                    w.writerows(old)
+            fields = header
         with open(path, "a", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=self.CSV_FIELDS + tuple(f"reward/{k}" for k in sorted(terms)),
-                               extrasaction="ignore")
-            if new:
+            w = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
+            if fh.tell() == 0:
                 w.writeheader()
-            w.writerow({**row, **{f"reward/{k}": v for k, v in terms.items()}})
+            w.writerow(record)
         if self.writer is not None:
             for k, v in row.items():
                 if isinstance(v, (int, float)) and math.isfinite(v):
