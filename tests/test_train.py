@@ -90,4 +90,4 @@ def test_resume_with_another_reward_set_widens_the_log(tmp_path):
     log = rows(out / "progress.csv")
     assert [r["iteration"] for r in log] == ["1", "2", "3"]
     assert log[0]["reward/low_speed"] == "" and log[2]["reward/low_speed"] != ""
-    assert float(log[2]["reward/tracking_lin_vel"]) == pytest.approx(float(log[2]["reward/tracking_lin_vel"]))
+    assert 0.0 <= float(log[2]["reward/tracking_lin_vel"]) <= 1.0
