@@ -30,7 +30,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from evaluation.trials import default_jobs, write_json_atomic, write_text_atomic
+from evaluation.trials import default_jobs, worker_context, write_json_atomic, write_text_atomic
 
 DIRECTIONS_DEG = tuple(range(0, 360, 45))
 MOMENTS = ("liftoff_left", "liftoff_right")
@@ -204,7 +204,7 @@ def execute(tasks: list[PushTask], *, executor: str, jobs: int, ray_address: str
             on_result(run_task(t))
             bar.update()
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=worker_context()) as pool:
             for fut in as_completed([pool.submit(run_task, t) for t in tasks]):
                 on_result(fut.result())
                 bar.update()

@@ -95,7 +95,7 @@ def run_trials(
                 on_result(spec, results[i])
             bar.update()
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=worker_context()) as pool:
             futures = {pool.submit(run_trial, spec): i for i, spec in enumerate(specs)}
             for fut in as_completed(futures):
                 i = futures[fut]
@@ -105,6 +105,14 @@ def run_trials(
                 bar.update()
     bar.close()
     return results
+
+
+def worker_context():
+    """Fresh worker interpreters: forking a parent that has already run torch's thread
+    pool can deadlock the workers."""
+    import multiprocessing
+
+    return multiprocessing.get_context("spawn")
 
 
 def default_jobs() -> int:

@@ -65,8 +65,9 @@ def _sweep(tmp_path, name, jobs, controller="tap_test"):
 
 def test_sweep_outputs_and_parallel_equals_serial(tmp_path):
     out, serial = _sweep(tmp_path, "serial", 1)
-    _, parallel = _sweep(tmp_path, "parallel", 2)
-    assert serial["thresholds"] == parallel["thresholds"]
+    _, parallel = _sweep(tmp_path, "parallel", 2, "tests.test_push:Tap")  # workers are fresh interpreters
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "controller"} for r in rows]
+    assert strip(serial["thresholds"]) == strip(parallel["thresholds"])
     rows = serial["thresholds"]
     assert {r["direction_deg"] for r in rows} == {0.0, 180.0}
     for r in rows:
