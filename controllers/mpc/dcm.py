@@ -16,6 +16,7 @@ reachability box: offsets and steps are soft (weighted), reachability is hard.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,8 +140,10 @@ def plan_footsteps(xi: np.ndarray, stance: np.ndarray, stance_is_left: bool, t_r
             G += [row, -row]
             h += [hi + const, -(lo + const)]
         prev_foot_is_left = next_is_left
-    sol = qpsolvers.solve_qp(P, q, np.array(G), np.array(h), solver="osqp", eps_abs=1e-9, eps_rel=1e-9, polish=False,
-                             verbose=False)
+    with warnings.catch_warnings():  # dense-to-sparse conversion notes
+        warnings.simplefilter("ignore")
+        sol = qpsolvers.solve_qp(P, q, np.array(G), np.array(h), solver="osqp", eps_abs=1e-9, eps_rel=1e-9,
+                                 polish=False, verbose=False)
     if sol is None:
         return StepPlan(np.tile(stance, (n, 1)), np.tile(a[0], (n + 1, 1)), "infeasible")
     feet = sol.reshape(n, 2)

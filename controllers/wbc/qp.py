@@ -19,6 +19,7 @@ base frame); joint-space quantities are the same as MuJoCo's.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -188,7 +189,9 @@ class WholeBodyQP:
         start = time.perf_counter()
         kwargs = {"eps_abs": cfg.eps, "eps_rel": cfg.eps, "polish": True, "verbose": False} if cfg.solver == "osqp" else {"eps_abs": cfg.eps}
         try:
-            sol = qpsolvers.solve_problem(problem, solver=cfg.solver, initvals=self._warm, **kwargs)
+            with warnings.catch_warnings():  # dense-to-sparse conversion notes and solver status warnings
+                warnings.simplefilter("ignore")
+                sol = qpsolvers.solve_problem(problem, solver=cfg.solver, initvals=self._warm, **kwargs)
             x, found = sol.x, sol.found
         except Exception as exc:  # solver crash counts as a failed solve
             x, found = None, False
