@@ -20,6 +20,18 @@ def _plt():
     return plt
 
 
+def _save(fig, axes, path: Path, legend_ax=None) -> Path:
+    """Grid, legend, tight layout, PNG, close: the common tail of every figure."""
+    plt = _plt()
+    for a in axes:
+        a.grid(alpha=0.3)
+    (legend_ax or axes[0]).legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def power_bars(groups: list[dict], path: Path) -> Path:
     """Mean power ± std per controller (bars) at each commanded speed (groups)."""
     plt = _plt()
@@ -67,12 +79,7 @@ def trace_figures(traces: dict[tuple[str, float], Path], warmup_s: float, out: P
     ax.set_xlabel("time after warm-up [s]")
     ax.set_ylabel("cumulative motor energy [J]")
     ax.set_title("Cumulative energy (run 0 of each controller and speed)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    paths.append(out / "cumulative_energy.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, [ax], out / "cumulative_energy.png"))
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
     for (ctrl, v), d in data.items():
@@ -84,13 +91,7 @@ def trace_figures(traces: dict[tuple[str, float], Path], warmup_s: float, out: P
     a2.set_ylabel("left knee torque [Nm]")
     a2.set_xlabel("time [s]")
     a1.set_title("Left knee over 3 s after the warm-up")
-    for a in (a1, a2):
-        a.grid(alpha=0.3)
-    a1.legend(fontsize=8)
-    fig.tight_layout()
-    paths.append(out / "knee_traces.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, [a1, a2], out / "knee_traces.png"))
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for (ctrl, v), d in data.items():
@@ -99,10 +100,5 @@ def trace_figures(traces: dict[tuple[str, float], Path], warmup_s: float, out: P
     ax.set_xlabel("time [s]")
     ax.set_ylabel("base height [m]")
     ax.set_title("Body-height oscillation over 3 s after the warm-up")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    paths.append(out / "body_height.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, [ax], out / "body_height.png"))
     return paths
