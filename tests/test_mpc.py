@@ -50,3 +50,16 @@ def test_mpc_walks_forward_in_the_harness():
     d = result.diagnostics
     assert d["steps"] >= 8 and d["qp_failures"] <= 0.05 * d["qp_solves"]
     assert result.record.base_pos[-1, 0] - result.record.base_pos[0, 0] > 0.05
+
+
+def test_hermite_segment_meets_its_end_conditions():
+    from controllers.mpc.controller import hermite
+
+    p0, v0, p1, v1, T = 0.01, 0.0, 0.035, -0.1, 0.11
+    assert np.allclose(hermite(p0, v0, p1, v1, T, 0.0)[:2], (p0, v0))
+    assert np.allclose(hermite(p0, v0, p1, v1, T, T)[:2], (p1, v1))
+    h = 1e-6  # velocity and acceleration are the derivatives of position and velocity
+    for t in (0.02, 0.05, 0.09):
+        p_a, v_a, a_a = hermite(p0, v0, p1, v1, T, t)
+        p_b, v_b, _ = hermite(p0, v0, p1, v1, T, t + h)
+        assert abs((p_b - p_a) / h - v_a) < 1e-4 and abs((v_b - v_a) / h - a_a) < 1e-2

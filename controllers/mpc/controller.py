@@ -13,6 +13,7 @@ state (position, velocity): documented in ``diagnostics``.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -26,26 +27,81 @@ from sim.robot import KD_LEG, KP_LEG, NOMINAL_ARM_Q, NOMINAL_LEG_Q, TORQUE_LIMIT
 RIGHT, LEFT = 0, 1
 
 
+@dataclass(frozen=True)
+class MpcConfig:
+    """Rates, gait timing and the whole-body QP's task gains and weights."""
+
+    control_period_s: float = 0.002
+    plan_period_s: float = 0.02
+    solver: str = "osqp"
+    step_time_s: float = 0.22
+    max_step_time_s: float = 0.30
+    swing_apex_m: float = 0.035
+    swing_apex_time_s: float = 0.11
+    """The apex is reached this long into the swing (the BRUCE walking controller reaches it at
+    0.08 s, FACTS.md; here that lifts too hard and the toe scuffs the floor)."""
+    touchdown_depth_m: float = 0.005
+    """The swing height profile ends this far below the stance foot, so touchdown is not late."""
+    touchdown_speed_mps: float = 0.1
+    stand_before_s: float = 0.6
+    dcm_gain: float = 2.0
+    com_weight: float = 300.0
+    com_height_kp: float = 100.0
+    com_height_kd: float = 20.0
+    base_kp: float = 100.0
+    base_kd: float = 20.0
+    base_weight: float = 10.0
+    swing_kp: float = 400.0
+    swing_kd: float = 40.0
+    swing_weight: float = 10.0
+    posture_kp: float = 40.0
+    posture_kd: float = 4.0
+    posture_weight: float = 0.05
+    max_accel_mps2: float = 0.5
+    """The commanded (vx, vy) reaches the planner through this acceleration limit."""
+    max_yaw_accel_radps2: float = 2.0
+    speed_feedback_gain: float = 0.25
+    """Integral feedback on the walking speed: at each step the (vx, vy) given to the planner
+    moves by this fraction of the command minus the CoM speed over the last two steps."""
+    max_speed_correction_mps: float = 0.15
+    fallback_hold_s: float = 0.01
+    """A failed QP solve repeats the last torques if they are this recent, else holds the
+    nominal pose with the joint PD gains."""
+
+
+def hermite(p0: float, v0: float, p1: float, v1: float, duration_s: float, t_s: float) -> tuple[float, float, float]:
+    """Cubic from (p0, v0) to (p1, v1) over duration_s: position, velocity, acceleration at t_s."""
+    T = duration_s
+    s = min(max(t_s / T, 0.0), 1.0)
+    d, m0, m1 = p1 - p0, v0 * T, v1 * T
+    c2, c3 = 3 * d - 2 * m0 - m1, -2 * d + m0 + m1
+    p = p0 + m0 * s + c2 * s * s + c3 * s ** 3
+    v = (m0 + 2 * c2 * s + 3 * c3 * s * s) / T
+    a = (2 * c2 + 6 * c3 * s) / (T * T)
+    return p, v, a
+
+
 class MpcController:
     name = "mpc"
     command_mode = "torque"
     kp = None
     kd = None
 
-    def __init__(self, control_period_s: float = 0.002, plan_period_s: float = 0.02, solver: str = "osqp",
-                 step_time_s: float = 0.22, max_step_time_s: float = 0.30, swing_apex_m: float = 0.035,
-                 stand_before_s: float = 0.6, dcm_gain: float = 2.0):
-        self.control_period_s = control_period_s
-        self.plan_every = max(1, int(round(plan_period_s / control_period_s)))
+    def __init__(self, config: MpcConfig | None = None, **overrides):
+        """``overrides``: MpcConfig fields, e.g. ``MpcController(solver="proxqp")``."""
+        self.cfg = cfg = replace(config or MpcConfig(), **overrides)
+        self.control_period_s = cfg.control_period_s
+        self.plan_every = max(1, int(round(cfg.plan_period_s / cfg.control_period_s)))
         self.mj = load_model()
         self.index = RobotIndex.of(self.mj)
         self.robot = build_pinocchio(self.mj)
         self.leg_v = self.index.leg_dof
-        self.qp = WholeBodyQP(self.robot, self.leg_v, WbcConfig(solver=solver), joint_damping=self.mj.dof_damping.copy())
-        self.step_cfg = StepConfig(step_time_s=step_time_s)
-        self.max_step_time_s, self.apex, self.stand_before_s, self.dcm_gain = max_step_time_s, swing_apex_m, stand_before_s, dcm_gain
+        self.qp = WholeBodyQP(self.robot, self.leg_v, WbcConfig(solver=cfg.solver), joint_damping=self.mj.dof_damping.copy())
+        self.step_cfg = StepConfig(step_time_s=cfg.step_time_s)
         self.arm_ctrl = np.zeros(self.mj.nu)
         self.arm_ctrl[self.index.arm_act] = NOMINAL_ARM_Q
+        self.trace: list[dict] | None = None
+        """Set to a list to record, per control tick, the planner's and the WBC's internals."""
 
     # ------------------------------------------------------------------ state
     def reset(self, obs: Observation) -> None:
@@ -58,6 +114,10 @@ class MpcController:
         self.target = None
         self.ticks = 0
         self.yaw_des = 0.0
+        self.command = np.zeros(3)
+        self.last_tau, self.last_tau_t = None, -math.inf
+        self.speed_correction = np.zeros(2)
+        self.step_history: list[tuple] = []  # (t, CoM xy, command xy) at the last step starts
         self.stats = {"solves": 0, "failures": 0, "plan_failures": 0, "steps": 0, "early_touchdowns": 0,
                       "late_touchdowns": 0, "solve_time_s": []}
 
@@ -79,20 +139,23 @@ class MpcController:
     def act(self, obs: Observation) -> np.ndarray:
         self._update(obs)
         t = obs.t_s - self.t0
-        qp = self.qp
+        qp, cfg = self.qp, self.cfg
+        if t >= cfg.stand_before_s:
+            limit = np.array([cfg.max_accel_mps2, cfg.max_accel_mps2, cfg.max_yaw_accel_radps2]) * self.control_period_s
+            self.command += np.clip(np.asarray(obs.command, float) - self.command, -limit, limit)
         w = omega(self.step_cfg.z0_m)
         com, com_vel = qp.com, qp.com_vel
         xi = com[:2] + com_vel[:2] / w
         stance_pts = np.ones(4, dtype=bool)
         tasks = []
         cop = None
-        if t < self.stand_before_s:
+        if t < self.cfg.stand_before_s:
             # shift the weight towards the first stance foot: the DCM must start on the
             # inner side of it by the steady lateral offset before the other foot lifts
             centre = 0.5 * (self.foot_center(RIGHT) + self.foot_center(LEFT))[:2]
             first = self.foot_center(self.stance)[:2]
             b_lat = self.step_cfg.nominal_width_m / (math.exp(w * self.step_cfg.step_time_s) + 1.0)
-            shift = min(1.0, t / (0.7 * self.stand_before_s))
+            shift = min(1.0, t / (0.7 * self.cfg.stand_before_s))
             goal = first + (centre - first) * (b_lat / max(np.linalg.norm(centre - first), 1e-6))
             cop = centre + (goal - centre) * (3 * shift**2 - 2 * shift**3)
         else:
@@ -102,7 +165,7 @@ class MpcController:
             elapsed = t - self.step_start
             T = self.step_cfg.step_time_s
             touching = self.contact[list(self.foot_points(swing))].any()
-            if (touching and elapsed > 0.5 * T) or elapsed > self.max_step_time_s:
+            if (touching and elapsed > 0.5 * T) or elapsed > self.cfg.max_step_time_s:
                 if elapsed < T:
                     self.stats["early_touchdowns"] += 1
                 elif elapsed > T + 0.01:
@@ -111,35 +174,44 @@ class MpcController:
                 self._start_step(t)
                 swing, elapsed = 1 - self.stance, 0.0
             if self.ticks % self.plan_every == 0 or self.target is None:
-                self._plan(xi, T - elapsed, obs.command)
+                self._plan(xi, T - elapsed, self.command)
             for k in self.foot_points(swing):
                 stance_pts[k] = False
             tasks += self._swing_tasks(swing, elapsed, T)
             # DCM feedback on the CoP: xi_ref is where the DCM must be for the planned step
             xi_ref = self.plan_dcm_end - (self.plan_dcm_end - self.foot_center(self.stance)[:2]) * (
                 1.0 - math.exp(-w * max(T - elapsed, 0.0)))
-            cop = self.foot_center(self.stance)[:2] + self.dcm_gain * (xi - xi_ref)
+            cop = self.foot_center(self.stance)[:2] + self.cfg.dcm_gain * (xi - xi_ref)
             cop = self._clamp_to_foot(cop, self.stance)
         com_acc = np.zeros(3)
         com_acc[:2] = w * w * (com[:2] - cop)
-        if t < self.stand_before_s:
+        if t < self.cfg.stand_before_s:
             com_acc[:2] = 40.0 * (cop - com[:2]) - 10.0 * com_vel[:2]
-        com_acc[2] = 100.0 * (self.z_com - com[2]) - 20.0 * com_vel[2]
-        tasks.append(qp.com_task(com_acc, 100.0))
-        yaw_rate = float(obs.command[2]) if t >= self.stand_before_s else 0.0
+        com_acc[2] = cfg.com_height_kp * (self.z_com - com[2]) - cfg.com_height_kd * com_vel[2]
+        tasks.append(qp.com_task(com_acc, cfg.com_weight))
+        yaw_rate = float(self.command[2])
         self.yaw_des += yaw_rate * self.control_period_s
-        tasks.append(qp.upright_task(100.0, 20.0, 10.0, self.yaw_des, yaw_rate))
-        posture = 40.0 * (NOMINAL_LEG_Q - obs.q) - 4.0 * obs.qd
-        tasks.append(qp.posture_task(self.leg_v, posture, 0.05))
+        tasks.append(qp.upright_task(cfg.base_kp, cfg.base_kd, cfg.base_weight, self.yaw_des, yaw_rate))
+        posture = cfg.posture_kp * (NOMINAL_LEG_Q - obs.q) - cfg.posture_kd * obs.qd
+        tasks.append(qp.posture_task(self.leg_v, posture, cfg.posture_weight))
         tau_ext = arm_servo_torque(self.mj, self.index, self.qpos, self.qvel, self.arm_ctrl)
         sol = qp.solve(qp.build(tasks, stance_pts, tau_ext), tau_ext)
+        if self.trace is not None:
+            self.trace.append(dict(t=t, stance=self.stance, xi=xi.copy(), cop=None if cop is None else cop.copy(),
+                                   com=com.copy(), com_vel=com_vel.copy(), target=None if self.target is None else self.target.copy(),
+                                   points=qp.p_points.copy(), contact=self.contact.copy(), ok=sol.ok,
+                                   com_acc_des=com_acc.copy(), com_acc=qp.J_com @ sol.qdd + qp.com_drift,
+                                   forces=sol.forces.copy(), tau=sol.tau[self.leg_v - 6].copy()))
         self.ticks += 1
         self.stats["solves"] += 1
         self.stats["solve_time_s"].append(sol.solve_time_s)
         if not sol.ok:
             self.stats["failures"] += 1
+            if self.last_tau is not None and obs.t_s - self.last_tau_t < cfg.fallback_hold_s:
+                return self.last_tau  # a single failed solve: keep the last torques
             return np.clip(KP_LEG * (NOMINAL_LEG_Q - obs.q) - KD_LEG * obs.qd, -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM)
-        return np.clip(sol.tau[self.leg_v - 6], -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM)
+        self.last_tau, self.last_tau_t = np.clip(sol.tau[self.leg_v - 6], -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM), obs.t_s
+        return self.last_tau
 
     def _start_step(self, t: float) -> None:
         swing = 1 - self.stance
@@ -148,11 +220,20 @@ class MpcController:
         self.swing_start_yaw = self.yaw_des
         self.target = None
         self.stats["steps"] += 1
+        self.step_history = (self.step_history + [(t, self.qp.com[:2].copy(), self.command[:2].copy())])[-3:]
+        steady = len(self.step_history) == 3 and all(np.allclose(h[2], self.command[:2]) for h in self.step_history)
+        if steady and np.any(self.command[:2]):
+            (t_old, c_old, _), (t_new, c_new, _) = self.step_history[0], self.step_history[-1]
+            c, s = math.cos(self.yaw_des), math.sin(self.yaw_des)
+            speed = np.array([[c, s], [-s, c]]) @ (c_new - c_old) / (t_new - t_old)  # heading frame
+            self.speed_correction = np.clip(
+                self.speed_correction + self.cfg.speed_feedback_gain * (self.command[:2] - speed),
+                -self.cfg.max_speed_correction_mps, self.cfg.max_speed_correction_mps)
 
     def _plan(self, xi: np.ndarray, t_remaining: float, command: np.ndarray) -> None:
         yaw = self.yaw_des
         plan = plan_footsteps(xi, self.foot_center(self.stance)[:2], self.stance == LEFT, t_remaining,
-                              command[:2], yaw, self.step_cfg)
+                              command[:2] + self.speed_correction, yaw, self.step_cfg)
         if plan.status != "solved":
             self.stats["plan_failures"] += 1
             if self.target is not None:
@@ -184,18 +265,25 @@ class MpcController:
             p_ref[:2] = self.swing_start[j][:2] + (goal - self.swing_start[j][:2]) * blend
             v_ref[:2] = (goal - self.swing_start[j][:2]) * dblend
             a_ref[:2] = (goal - self.swing_start[j][:2]) * ddblend
-            z0 = self.swing_start[j][2]
-            if elapsed < T:
-                p_ref[2] = z0 + self.apex * 4 * s * (1 - s)
-                v_ref[2] = self.apex * 4 * (1 - 2 * s) * ds
-                a_ref[2] = -8 * self.apex * ds * ds
-            else:  # late: keep descending
-                p_ref[2], v_ref[2], a_ref[2] = z0 - 0.2 * (elapsed - T), -0.2, 0.0
+            p_ref[2], v_ref[2], a_ref[2] = self._swing_height(self.swing_start[j][2], elapsed, T)
             p = self.qp.p_points[k]
             vel = self.qp.J_points[k] @ self.v
-            acc = a_ref + 400.0 * (p_ref - p) + 40.0 * (v_ref - vel)
-            tasks.append(self.qp.point_task(k, acc, 10.0))
+            acc = a_ref + self.cfg.swing_kp * (p_ref - p) + self.cfg.swing_kd * (v_ref - vel)
+            tasks.append(self.qp.point_task(k, acc, self.cfg.swing_weight))
         return tasks
+
+    def _swing_height(self, z_start: float, elapsed: float, T: float) -> tuple[float, float, float]:
+        """Swing height profile: up to the apex by ``swing_apex_time_s``, then down to
+        ``touchdown_depth_m`` below the stance foot at T; after T it keeps descending."""
+        cfg = self.cfg
+        z_ground = float(np.mean(self.qp.p_points[list(self.foot_points(self.stance)), 2]))
+        z_apex, z_land = z_ground + cfg.swing_apex_m, z_ground - cfg.touchdown_depth_m
+        t_apex = min(cfg.swing_apex_time_s, 0.8 * T)
+        if elapsed < t_apex:
+            return hermite(z_start, 0.0, z_apex, 0.0, t_apex, elapsed)
+        if elapsed < T:
+            return hermite(z_apex, 0.0, z_land, -cfg.touchdown_speed_mps, T - t_apex, elapsed - t_apex)
+        return z_land - cfg.touchdown_speed_mps * (elapsed - T), -cfg.touchdown_speed_mps, 0.0
 
     def diagnostics(self) -> dict:
         times = np.array(self.stats["solve_time_s"]) if self.stats["solve_time_s"] else np.zeros(1)
