@@ -27,10 +27,11 @@ from evaluation.trials import TrialSpec, default_jobs, run_trials, write_json_at
 SUMMARY_FIELDS = (
     "controller", "speed_cmd_mps", "run", "seed", "fell", "duration_s", "speed_mean_mps", "speed_error_mps",
     "power_mean_w", "energy_j", "body_height_mean_m", "body_height_std_m", "cost_of_transport",
-    "lateral_speed_mean_mps", "fall_reason", "failed", "error",
+    "lateral_speed_mean_mps", "yaw_rate_mean_radps", "fall_reason", "failed", "error",
 )
 TABLE_METRICS = (
-    ("speed_mean_mps", "speed [m/s]"), ("power_mean_w", "power [W]"), ("energy_j", "energy [J]"),
+    ("speed_mean_mps", "speed [m/s]"), ("lateral_speed_mean_mps", "vy [m/s]"), ("yaw_rate_mean_radps", "yaw rate [rad/s]"),
+    ("power_mean_w", "power [W]"), ("energy_j", "energy [J]"),
     ("body_height_mean_m", "height [m]"), ("cost_of_transport", "CoT"),
 )
 

@@ -36,6 +36,12 @@ def mean_forward_speed(forward_velocity: np.ndarray) -> float:
     return float(np.mean(forward_velocity)) if len(forward_velocity) else math.nan
 
 
+def mean_yaw_rate(yaw: np.ndarray, duration_s: float) -> float:
+    """Mean turning rate (rad/s): net change of the unwrapped heading over the duration."""
+    yaw = np.unwrap(np.asarray(yaw))
+    return float((yaw[-1] - yaw[0]) / duration_s) if len(yaw) > 1 and duration_s > 0 else math.nan
+
+
 def speed_tracking_error(speed_mean_mps: float, command_mps: float) -> float:
     """Absolute difference between mean achieved and commanded speed (m/s)."""
     return abs(speed_mean_mps - command_mps)
@@ -84,7 +90,8 @@ def episode_metrics(
 ) -> dict:
     """All summary metrics of one episode over the window after ``warmup_s``."""
     win = steady_window(t_s, warmup_s)
-    v_heading = heading_velocity(base_linvel[win], yaw_from_quat(base_quat[win]))
+    yaw = yaw_from_quat(base_quat[win])
+    v_heading = heading_velocity(base_linvel[win], yaw)
     speed = mean_forward_speed(v_heading[:, 0])
     energy = motor_energy(tau[win], qd[win], dt_s)
     height_mean, height_std = body_height_stats(base_pos[win, 2])
@@ -94,6 +101,7 @@ def episode_metrics(
         measured_s=float(win.sum() * dt_s),
         speed_mean_mps=speed,
         lateral_speed_mean_mps=mean_forward_speed(v_heading[:, 1]),
+        yaw_rate_mean_radps=mean_yaw_rate(yaw, (win.sum() - 1) * dt_s),
         speed_error_mps=speed_tracking_error(speed, command_vx_mps),
         power_mean_w=mean_motor_power(tau[win], qd[win]),
         energy_j=energy,

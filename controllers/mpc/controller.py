@@ -43,6 +43,8 @@ class MpcConfig:
     touchdown_depth_m: float = 0.005
     """The swing height profile ends this far below the stance foot, so touchdown is not late."""
     touchdown_speed_mps: float = 0.1
+    swing_min_replan_s: float = 0.04
+    """The swing reference is re-planned over at least this long (bounds its acceleration)."""
     stand_before_s: float = 0.6
     dcm_gain: float = 2.0
     com_weight: float = 300.0
@@ -168,7 +170,7 @@ class MpcController:
             if (touching and elapsed > 0.5 * T) or elapsed > self.cfg.max_step_time_s:
                 if elapsed < T:
                     self.stats["early_touchdowns"] += 1
-                elif elapsed > T + 0.01:
+                elif elapsed > T + 0.02:
                     self.stats["late_touchdowns"] += 1
                 self.stance = swing
                 self._start_step(t)
@@ -218,6 +220,7 @@ class MpcController:
         self.step_start = t
         self.swing_start = [self.qp.p_points[k].copy() for k in self.foot_points(swing)]
         self.swing_start_yaw = self.yaw_des
+        self.swing_ref = [(p[:2].copy(), np.zeros(2)) for p in self.swing_start]  # horizontal (position, velocity)
         self.target = None
         self.stats["steps"] += 1
         self.step_history = (self.step_history + [(t, self.qp.com[:2].copy(), self.command[:2].copy())])[-3:]
@@ -248,28 +251,27 @@ class MpcController:
         return heel + s * d  # line foot: the CoP lies on the toe-heel segment
 
     def _swing_tasks(self, swing: int, elapsed: float, T: float) -> list:
-        s = min(elapsed / T, 1.0)
-        ds = 1.0 / T if elapsed < T else 0.0
-        blend, dblend = 3 * s * s - 2 * s ** 3, (6 * s - 6 * s * s) * ds
-        ddblend = (6 - 12 * s) * ds * ds
+        """Toe and heel of the swing foot track references that are re-planned every tick: a
+        cubic from the current reference (position, velocity) to the latest footstep, at rest at
+        T, so a footstep moved by a push changes the reference smoothly, not by a jump."""
+        cfg = self.cfg
         start_center = 0.5 * (self.swing_start[0] + self.swing_start[1])
+        turn = self.yaw_des - self.swing_start_yaw  # the swing foot turns with the heading
+        c, sn = math.cos(turn), math.sin(turn)
+        t_left = max(T - elapsed, cfg.swing_min_replan_s)
         tasks = []
         for j, k in enumerate(self.foot_points(swing)):
-            turn = self.yaw_des - self.swing_start_yaw  # the swing foot turns with the heading
-            c, sn = math.cos(turn), math.sin(turn)
-            offset = np.array([[c, -sn], [sn, c]]) @ (self.swing_start[j][:2] - start_center[:2])
-            goal = self.target + offset
-            p_ref = np.empty(3)
-            v_ref = np.empty(3)
-            a_ref = np.empty(3)
-            p_ref[:2] = self.swing_start[j][:2] + (goal - self.swing_start[j][:2]) * blend
-            v_ref[:2] = (goal - self.swing_start[j][:2]) * dblend
-            a_ref[:2] = (goal - self.swing_start[j][:2]) * ddblend
+            goal = self.target + np.array([[c, -sn], [sn, c]]) @ (self.swing_start[j][:2] - start_center[:2])
+            p_ref, v_ref, a_ref = np.empty(3), np.empty(3), np.empty(3)
+            for ax in range(2):
+                p_ref[ax], v_ref[ax], a_ref[ax] = hermite(self.swing_ref[j][0][ax], self.swing_ref[j][1][ax], goal[ax],
+                                                          0.0, t_left, self.control_period_s)
+            self.swing_ref[j] = (p_ref[:2].copy(), v_ref[:2].copy())
             p_ref[2], v_ref[2], a_ref[2] = self._swing_height(self.swing_start[j][2], elapsed, T)
             p = self.qp.p_points[k]
             vel = self.qp.J_points[k] @ self.v
-            acc = a_ref + self.cfg.swing_kp * (p_ref - p) + self.cfg.swing_kd * (v_ref - vel)
-            tasks.append(self.qp.point_task(k, acc, self.cfg.swing_weight))
+            acc = a_ref + cfg.swing_kp * (p_ref - p) + cfg.swing_kd * (v_ref - vel)
+            tasks.append(self.qp.point_task(k, acc, cfg.swing_weight))
         return tasks
 
     def _swing_height(self, z_start: float, elapsed: float, T: float) -> tuple[float, float, float]:
