@@ -41,15 +41,28 @@ def test_a_push_moves_the_next_footstep():
     assert pushed.footsteps[0][1] < calm.footsteps[0][1] - 0.02
 
 
-def test_mpc_walks_forward_in_the_harness():
+def test_mpc_walks_at_the_commanded_speed():
     from controllers.registry import make
     from sim.harness import EpisodeConfig, VelocityCommand, run_episode
+    from sim.metrics import metrics_of
 
-    result = run_episode(make("mpc"), EpisodeConfig(duration_s=3.0, command=VelocityCommand.constant(0.1)))
+    result = run_episode(make("mpc"), EpisodeConfig(duration_s=6.0, command=VelocityCommand.constant(0.15)))
     assert not result.fell and not result.failed
     d = result.diagnostics
-    assert d["steps"] >= 8 and d["qp_failures"] <= 0.05 * d["qp_solves"]
-    assert result.record.base_pos[-1, 0] - result.record.base_pos[0, 0] > 0.05
+    assert d["steps"] >= 20 and d["qp_failures"] <= 0.01 * d["qp_solves"]
+    m = metrics_of(result, warmup_s=3.0)
+    assert abs(m["speed_mean_mps"] - 0.15) < 0.25 * 0.15 and abs(m["lateral_speed_mean_mps"]) < 0.02
+
+
+def test_mpc_steps_out_of_a_forward_push_at_liftoff():
+    from controllers.registry import make
+    from sim.harness import EpisodeConfig, VelocityCommand, run_episode
+    from sim.pushes import PushSpec
+
+    push = PushSpec(force_n=10.0, direction_deg=0.0, duration_s=0.1, at_s=2.0, trigger="liftoff_left")
+    result = run_episode(make("mpc"), EpisodeConfig(duration_s=5.0, command=VelocityCommand.constant(0.1), pushes=(push,)))
+    assert result.push_start_s[0] is not None and result.push_start_s[0] < 2.5
+    assert not result.fell and not result.failed
 
 
 def test_hermite_segment_meets_its_end_conditions():

@@ -1,13 +1,15 @@
 """Model-based walking: DCM footstep MPC (50 Hz) over a whole-body QP (500 Hz), torque mode.
 
-Single support of ``step_time_s`` alternates between the feet; at each replanning the
-footstep QP (``controllers.mpc.dcm``) places the swing foot from the measured DCM, so a
-push moves the next footstep. The swing foot follows a parabola of apex ``swing_apex_m``
-towards the latest plan; touchdown ends the step early (after half the swing) or late
-(the swing keeps descending up to ``max_step_time_s``). The stance foot's centre of
-pressure is set by DCM feedback within the foot's length; the whole-body QP turns CoM,
-base orientation, swing-foot and posture tasks into joint torques. Uses privileged base
-state (position, velocity): documented in ``diagnostics``.
+Single support of ``step_time_s`` alternates between the feet. At each replanning the
+footstep QP (``controllers.mpc.dcm``) places the next footsteps from the measured DCM, so a
+push moves the next footstep. The swing foot's horizontal reference is re-planned every
+tick towards the latest footstep; its height rises to ``swing_apex_m`` and ends slightly
+below the floor. Touchdown ends the step early (after half the swing) or late (the swing
+keeps descending up to ``max_step_time_s``). The stance foot's centre of pressure is set by
+DCM feedback within the foot's length; the whole-body QP turns CoM, base orientation,
+swing-foot and posture tasks into joint torques. The command reaches the planner through
+an acceleration limit, plus a slow integral correction of the walking speed. Uses
+privileged base state (position, velocity): documented in ``diagnostics``.
 """
 
 from __future__ import annotations
@@ -38,8 +40,8 @@ class MpcConfig:
     max_step_time_s: float = 0.30
     swing_apex_m: float = 0.035
     swing_apex_time_s: float = 0.11
-    """The apex is reached this long into the swing (the BRUCE walking controller reaches it at
-    0.08 s, FACTS.md; here that lifts too hard and the toe scuffs the floor)."""
+    """The apex is reached this long into the swing. The BRUCE walking controller reaches it at
+    0.08 s (FACTS.md); with that, most steps here touched down early."""
     touchdown_depth_m: float = 0.005
     """The swing height profile ends this far below the stance foot, so touchdown is not late."""
     touchdown_speed_mps: float = 0.1
@@ -112,10 +114,9 @@ class MpcController:
         self.z_com = self.qp.com[2]
         self.stance = LEFT  # the right foot swings first
         self.step_start = None
-        self.swing_start_xy = None
         self.target = None
         self.ticks = 0
-        self.yaw_des = 0.0
+        self.yaw_des = math.atan2(self.qp.R_base[1, 0], self.qp.R_base[0, 0])
         self.command = np.zeros(3)
         self.last_tau, self.last_tau_t = None, -math.inf
         self.speed_correction = np.zeros(2)
@@ -225,7 +226,7 @@ class MpcController:
         self.stats["steps"] += 1
         self.step_history = (self.step_history + [(t, self.qp.com[:2].copy(), self.command[:2].copy())])[-3:]
         steady = len(self.step_history) == 3 and all(np.allclose(h[2], self.command[:2]) for h in self.step_history)
-        if steady and np.any(self.command[:2]):
+        if steady:
             (t_old, c_old, _), (t_new, c_new, _) = self.step_history[0], self.step_history[-1]
             c, s = math.cos(self.yaw_des), math.sin(self.yaw_des)
             speed = np.array([[c, s], [-s, c]]) @ (c_new - c_old) / (t_new - t_old)  # heading frame
