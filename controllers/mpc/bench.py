@@ -1,11 +1,12 @@
 """Compute time of the model-based stack per 1 kHz control tick and its real-time factor.
 
-    python -m controllers.mpc.bench [--seconds 3] [--solver osqp]
+    python -m controllers.mpc.bench [--seconds 3] [--solvers osqp,proxqp]
 
 Runs ``mpc`` walking at 0.1 m/s through the harness; the footstep MPC runs every 20 ms
 and the whole-body QP every 2 ms, so the per-1-kHz-tick cost is their total compute time
 divided by the number of physics ticks. The last line is the real-time factor
-(simulated seconds per wall-clock second of controller + physics).
+(simulated seconds per wall-clock second of controller + physics) of each solver, all
+measured in this one run (timings on a shared machine vary from run to run).
 """
 
 from __future__ import annotations
@@ -23,10 +24,17 @@ from sim.harness import EpisodeConfig, VelocityCommand, run_episode
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(prog="python -m controllers.mpc.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=3.0)
-    p.add_argument("--solver", default="osqp")
+    p.add_argument("--solvers", default="osqp,proxqp", help="whole-body QP solvers, comma-separated")
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore")
-    controller = MpcController(solver=args.solver)
+    factors = {}
+    for solver in [x.strip() for x in args.solvers.split(",") if x.strip()]:
+        factors[solver] = bench(solver, args.seconds)
+    print("real-time factor: " + ", ".join(f"{name} {rtf:.2f}" for name, rtf in factors.items()))
+
+
+def bench(solver: str, seconds: float) -> float:
+    controller = MpcController(solver=solver)
     ticks = []
     act = controller.act
 
@@ -38,17 +46,17 @@ def main(argv=None) -> None:
 
     controller.act = timed_act
     start = time.perf_counter()
-    result = run_episode(controller, EpisodeConfig(duration_s=args.seconds, command=VelocityCommand.constant(0.1)))
+    result = run_episode(controller, EpisodeConfig(duration_s=seconds, command=VelocityCommand.constant(0.1)))
     wall = time.perf_counter() - start
     simulated = len(result.record.t) * 0.001
     per_call = np.array(ticks)
     calls_per_tick = controller.control_period_s / 0.001
-    print(f"simulated {simulated:.2f} s, fell={result.fell}, {len(ticks)} controller calls ({args.solver})")
-    print(f"controller call (footstep MPC amortized + WBC): mean {per_call.mean() * 1e3:.2f} ms, "
+    print(f"[{solver}] simulated {simulated:.2f} s, fell={result.fell}, {len(ticks)} controller calls")
+    print(f"[{solver}] controller call (footstep MPC amortized + WBC): mean {per_call.mean() * 1e3:.2f} ms, "
           f"p99 {np.percentile(per_call, 99) * 1e3:.2f} ms")
-    print(f"per 1 kHz tick: mean {per_call.mean() / calls_per_tick * 1e3:.3f} ms, "
+    print(f"[{solver}] per 1 kHz tick: mean {per_call.mean() / calls_per_tick * 1e3:.3f} ms, "
           f"p99 {np.percentile(per_call, 99) / calls_per_tick * 1e3:.3f} ms")
-    print(f"real-time factor: {simulated / wall:.2f}")
+    return simulated / wall
 
 
 if __name__ == "__main__":
