@@ -8,6 +8,7 @@ they are identical for every controller; each controller is called at its own pe
 from __future__ import annotations
 
 import copy
+import json
 import math
 import os
 import tempfile
@@ -161,7 +162,8 @@ class EpisodeResult:
                   ("t", "qpos", "qvel", "tau", "qd_leg", "foot_touch_n", "command", "leg_qpos_index")}
         meta = dict(controller=self.controller, fell=self.fell, fall_reason=self.fall_reason or "",
                     fall_time_s=np.nan if self.fall_time_s is None else self.fall_time_s,
-                    error=self.error or "", total_mass_kg=self.total_mass_kg)
+                    error=self.error or "", total_mass_kg=self.total_mass_kg,
+                    diagnostics_json=json.dumps(self.diagnostics, default=float))
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
         os.close(fd)
         with open(tmp, "wb") as fh:

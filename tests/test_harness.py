@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 
@@ -86,6 +88,7 @@ def test_piecewise_command_and_record_roundtrip(tmp_path):
         assert f["qpos"].shape == result.record.qpos.shape
         assert np.array_equal(f["tau"], result.record.tau)
         assert bool(f["meta_fell"]) is False
+        assert json.loads(str(f["meta_diagnostics_json"])) == json.loads(json.dumps(result.diagnostics))
 
 
 def test_bad_config_values():

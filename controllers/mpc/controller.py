@@ -152,13 +152,13 @@ class MpcController:
         stance_pts = np.ones(4, dtype=bool)
         tasks = []
         cop = None
-        if t < self.cfg.stand_before_s:
+        if t < cfg.stand_before_s:
             # shift the weight towards the first stance foot: the DCM must start on the
             # inner side of it by the steady lateral offset before the other foot lifts
             centre = 0.5 * (self.foot_center(RIGHT) + self.foot_center(LEFT))[:2]
             first = self.foot_center(self.stance)[:2]
             b_lat = self.step_cfg.nominal_width_m / (math.exp(w * self.step_cfg.step_time_s) + 1.0)
-            shift = min(1.0, t / (0.7 * self.cfg.stand_before_s))
+            shift = min(1.0, t / (0.7 * cfg.stand_before_s))
             goal = first + (centre - first) * (b_lat / max(np.linalg.norm(centre - first), 1e-6))
             cop = centre + (goal - centre) * (3 * shift**2 - 2 * shift**3)
         else:
@@ -168,7 +168,7 @@ class MpcController:
             elapsed = t - self.step_start
             T = self.step_cfg.step_time_s
             touching = self.contact[list(self.foot_points(swing))].any()
-            if (touching and elapsed > 0.5 * T) or elapsed > self.cfg.max_step_time_s:
+            if (touching and elapsed > 0.5 * T) or elapsed > cfg.max_step_time_s:
                 if elapsed < T:
                     self.stats["early_touchdowns"] += 1
                 elif elapsed > T + 0.02:
@@ -184,11 +184,11 @@ class MpcController:
             # DCM feedback on the CoP: xi_ref is where the DCM must be for the planned step
             xi_ref = self.plan_dcm_end - (self.plan_dcm_end - self.foot_center(self.stance)[:2]) * (
                 1.0 - math.exp(-w * max(T - elapsed, 0.0)))
-            cop = self.foot_center(self.stance)[:2] + self.cfg.dcm_gain * (xi - xi_ref)
+            cop = self.foot_center(self.stance)[:2] + cfg.dcm_gain * (xi - xi_ref)
             cop = self._clamp_to_foot(cop, self.stance)
         com_acc = np.zeros(3)
         com_acc[:2] = w * w * (com[:2] - cop)
-        if t < self.cfg.stand_before_s:
+        if t < cfg.stand_before_s:
             com_acc[:2] = 40.0 * (cop - com[:2]) - 10.0 * com_vel[:2]
         com_acc[2] = cfg.com_height_kp * (self.z_com - com[2]) - cfg.com_height_kd * com_vel[2]
         tasks.append(qp.com_task(com_acc, cfg.com_weight))
