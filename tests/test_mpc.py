@@ -1,6 +1,7 @@
 import warnings
 
 import numpy as np
+import pytest
 
 from controllers.mpc.dcm import StepConfig, dcm, dcm_at, lipm_com, omega, plan_footsteps
 
@@ -52,6 +53,21 @@ def test_mpc_walks_at_the_commanded_speed():
     assert d["steps"] >= 20 and d["qp_failures"] <= 0.01 * d["qp_solves"]
     m = metrics_of(result, warmup_s=3.0)
     assert abs(m["speed_mean_mps"] - 0.15) < 0.25 * 0.15 and abs(m["lateral_speed_mean_mps"]) < 0.02
+
+
+@pytest.mark.parametrize("vy, yaw_rate", [(0.05, 0.0), (0.0, 0.3)])
+def test_mpc_tracks_lateral_and_turning_commands(vy, yaw_rate):
+    from controllers.registry import make
+    from sim.harness import EpisodeConfig, VelocityCommand, run_episode
+    from sim.metrics import metrics_of
+
+    result = run_episode(make("mpc"), EpisodeConfig(duration_s=6.0, command=VelocityCommand.constant(0.0, vy, yaw_rate)))
+    assert not result.fell and not result.failed
+    m = metrics_of(result, warmup_s=3.0)
+    if vy:
+        assert abs(m["lateral_speed_mean_mps"] - vy) < 0.25 * vy and abs(m["yaw_rate_mean_radps"]) < 0.05
+    else:
+        assert abs(m["yaw_rate_mean_radps"] - yaw_rate) < 0.25 * yaw_rate
 
 
 def test_mpc_steps_out_of_a_forward_push_at_liftoff():
