@@ -47,6 +47,11 @@ class MpcConfig:
     touchdown_speed_mps: float = 0.1
     swing_min_replan_s: float = 0.04
     """The swing reference is re-planned over at least this long (bounds its acceleration)."""
+    adapt_step_time: bool = True
+    min_step_time_s: float = 0.18
+    """Shortest single support (BRUCE walking controller: 0.18 to 0.30 s, FACTS.md)."""
+    step_time_weight: float = 5.0
+    """Cost per s^2 of ending a step before ``step_time_s`` (footstep-plan cost units)."""
     stand_before_s: float = 0.6
     dcm_gain: float = 2.0
     com_weight: float = 300.0
@@ -122,7 +127,7 @@ class MpcController:
         self.speed_correction = np.zeros(2)
         self.step_history: list[tuple] = []  # (t, CoM xy, command xy) at the last step starts
         self.stats = {"solves": 0, "failures": 0, "plan_failures": 0, "steps": 0, "early_touchdowns": 0,
-                      "late_touchdowns": 0, "solve_time_s": []}
+                      "late_touchdowns": 0, "shortened_steps": 0, "solve_time_s": []}
 
     def _update(self, obs: Observation):
         priv = obs.privileged
@@ -166,7 +171,7 @@ class MpcController:
                 self._start_step(t)
             swing = 1 - self.stance
             elapsed = t - self.step_start
-            T = self.step_cfg.step_time_s
+            T = self.step_duration
             touching = self.contact[list(self.foot_points(swing))].any()
             if (touching and elapsed > 0.5 * T) or elapsed > cfg.max_step_time_s:
                 if elapsed < T:
@@ -177,7 +182,8 @@ class MpcController:
                 self._start_step(t)
                 swing, elapsed = 1 - self.stance, 0.0
             if self.ticks % self.plan_every == 0 or self.target is None:
-                self._plan(xi, T - elapsed, self.command)
+                self._plan(xi, elapsed, self.command)
+                T = self.step_duration
             for k in self.foot_points(swing):
                 stance_pts[k] = False
             tasks += self._swing_tasks(swing, elapsed, T)
@@ -223,6 +229,7 @@ class MpcController:
         self.swing_start_yaw = self.yaw_des
         self.swing_ref = [(p[:2].copy(), np.zeros(2)) for p in self.swing_start]  # horizontal (position, velocity)
         self.target = None
+        self.step_duration = self.step_cfg.step_time_s
         self.stats["steps"] += 1
         self.step_history = (self.step_history + [(t, self.qp.com[:2].copy(), self.command[:2].copy())])[-3:]
         steady = len(self.step_history) == 3 and all(np.allclose(h[2], self.command[:2]) for h in self.step_history)
@@ -234,16 +241,32 @@ class MpcController:
                 self.speed_correction + self.cfg.speed_feedback_gain * (self.command[:2] - speed),
                 -self.cfg.max_speed_correction_mps, self.cfg.max_speed_correction_mps)
 
-    def _plan(self, xi: np.ndarray, t_remaining: float, command: np.ndarray) -> None:
-        yaw = self.yaw_des
-        plan = plan_footsteps(xi, self.foot_center(self.stance)[:2], self.stance == LEFT, t_remaining,
-                              command[:2] + self.speed_correction, yaw, self.step_cfg)
-        if plan.status != "solved":
+    def _plan(self, xi: np.ndarray, elapsed: float, command: np.ndarray) -> None:
+        """Footstep plan from the measured DCM. With ``adapt_step_time`` the current step may
+        also end sooner (down to ``min_step_time_s``) where that lowers the plan's cost by more
+        than ``step_time_weight`` (T_nominal - T)^2: a pushed robot puts its foot down early."""
+        cfg = self.cfg
+        durations = [self.step_duration]
+        if cfg.adapt_step_time:
+            durations += [d for d in np.linspace(cfg.min_step_time_s, self.step_duration, 4)[:-1]
+                          if d - elapsed >= cfg.swing_min_replan_s]
+        best, best_cost, best_duration = None, math.inf, self.step_duration
+        for duration in durations:
+            plan = plan_footsteps(xi, self.foot_center(self.stance)[:2], self.stance == LEFT, duration - elapsed,
+                                  command[:2] + self.speed_correction, self.yaw_des, self.step_cfg)
+            cost = plan.cost + cfg.step_time_weight * (self.step_cfg.step_time_s - duration) ** 2
+            if plan.status == "solved" and cost < best_cost:
+                best, best_cost, best_duration = plan, cost, duration
+        if best is None:
             self.stats["plan_failures"] += 1
             if self.target is not None:
                 return
-        self.target = plan.footsteps[0]
-        self.plan_dcm_end = plan.dcm_end[0]
+            best = plan
+        if best_duration < self.step_duration:
+            self.stats["shortened_steps"] += int(self.step_duration == self.step_cfg.step_time_s)
+        self.step_duration = best_duration
+        self.target = best.footsteps[0]
+        self.plan_dcm_end = best.dcm_end[0]
 
     def _clamp_to_foot(self, cop: np.ndarray, foot: int) -> np.ndarray:
         toe, heel = (self.qp.p_points[k][:2] for k in self.foot_points(foot))
@@ -293,5 +316,6 @@ class MpcController:
         return {"qp_solves": self.stats["solves"], "qp_failures": self.stats["failures"],
                 "plan_failures": self.stats["plan_failures"], "steps": self.stats["steps"],
                 "early_touchdowns": self.stats["early_touchdowns"], "late_touchdowns": self.stats["late_touchdowns"],
+                "shortened_steps": self.stats["shortened_steps"],
                 "qp_solve_time_mean_s": float(times.mean()), "qp_solve_time_p99_s": float(np.percentile(times, 99)),
                 "uses_privileged_state": True}

@@ -67,6 +67,8 @@ class StepPlan:
     footsteps: np.ndarray  # (N, 2) world x, y of the next N footsteps
     dcm_end: np.ndarray  # (N + 1, 2) DCM at the end of the current and the planned steps
     status: str
+    cost: float = math.inf
+    """The weighted sum of squared offset and step errors at the solution."""
 
 
 def plan_footsteps(xi: np.ndarray, stance: np.ndarray, stance_is_left: bool, t_remaining_s: float,
@@ -98,6 +100,7 @@ def plan_footsteps(xi: np.ndarray, stance: np.ndarray, stance_is_left: bool, t_r
     # Delta / (e^{wT} + 1) with Delta the (alternating) lateral step that follows p_{i+1}.
     P = np.zeros((nx, nx))
     q = np.zeros(nx)
+    c0 = 0.0
     prev_is_left = stance_is_left
     for i in range(n):
         is_left = not prev_is_left
@@ -110,6 +113,7 @@ def plan_footsteps(xi: np.ndarray, stance: np.ndarray, stance_is_left: bool, t_r
         r_off = a[i] - b
         P += cfg.w_offset * A_off.T @ A_off
         q += cfg.w_offset * A_off.T @ r_off
+        c0 += cfg.w_offset * r_off @ r_off
         A_step = sel.copy()
         if i > 0:
             A_step[:, 2 * (i - 1) : 2 * i] -= np.eye(2)
@@ -118,6 +122,7 @@ def plan_footsteps(xi: np.ndarray, stance: np.ndarray, stance_is_left: bool, t_r
             r_step = -(stance + step + side * lateral_to)
         P += cfg.w_step * A_step.T @ A_step
         q += cfg.w_step * A_step.T @ r_step
+        c0 += cfg.w_step * r_step @ r_step
         prev_is_left = is_left
     P += 1e-8 * np.eye(nx)
 
@@ -148,4 +153,4 @@ def plan_footsteps(xi: np.ndarray, stance: np.ndarray, stance_is_left: bool, t_r
         return StepPlan(np.tile(stance, (n, 1)), np.tile(a[0], (n + 1, 1)), "infeasible")
     feet = sol.reshape(n, 2)
     dcm_end = np.array([a[i] + B[i].sum(axis=0) @ sol for i in range(n + 1)])
-    return StepPlan(feet, dcm_end, "solved")
+    return StepPlan(feet, dcm_end, "solved", float(sol @ P @ sol + 2 * q @ sol + c0))
