@@ -164,6 +164,7 @@ def polar_plot(rows: list[dict], duration_s: float, path: Path, max_force_n: flo
 
     fig = plt.figure(figsize=(5.5, 5.5))
     ax = fig.add_subplot(projection="polar")
+    largest = 0.0
     for ctrl in sorted({r["controller"] for r in rows}):
         sel = sorted((r for r in rows if r["controller"] == ctrl and r["duration_s"] == duration_s),
                      key=lambda r: r["direction_deg"])
@@ -172,8 +173,9 @@ def polar_plot(rows: list[dict], duration_s: float, path: Path, max_force_n: flo
         angles = np.radians([r["direction_deg"] for r in sel] + [sel[0]["direction_deg"]])
         forces = [r["threshold_n"] or 0.0 for r in sel] + [sel[0]["threshold_n"] or 0.0]
         ax.plot(angles, forces, marker="o", label=ctrl)
+        largest = max(largest, *forces)
     ax.set_theta_zero_location("N")  # 0 deg = forward, counter-clockwise
-    ax.set_rlim(0, max_force_n)
+    ax.set_rlim(0, min(max_force_n, 1.15 * largest) if largest > 0 else max_force_n)  # readable for small pushes
     ax.set_title(f"largest survived push [N], {duration_s:g} s pushes (impulse [N s] = N x {duration_s:g})\n"
                  "0° = forward, counter-clockwise; survival: no fall for 3 s after the push", fontsize=9)
     ax.legend(loc="lower left", bbox_to_anchor=(-0.15, -0.15), fontsize=8)

@@ -92,3 +92,20 @@ def test_hermite_segment_meets_its_end_conditions():
         p_a, v_a, a_a = hermite(p0, v0, p1, v1, T, t)
         p_b, v_b, _ = hermite(p0, v0, p1, v1, T, t + h)
         assert abs((p_b - p_a) / h - v_a) < 1e-4 and abs((v_b - v_a) / h - a_a) < 1e-2
+
+
+def test_plan_cost_is_its_weighted_residual_and_favours_an_early_step_after_a_push():
+    cfg = StepConfig()
+    stance = np.array([0.0, 0.075])
+    calm = plan_footsteps(np.array([0.01, 0.04]), stance, True, 0.1, np.array([0.1, 0.0]), 0.0, cfg)
+    assert calm.cost >= 0.0
+    w, T = omega(cfg.z0_m), cfg.step_time_s
+    # recompute the first offset term by hand: it is part of the cost
+    b0 = np.array([0.1 * T / (np.exp(w * T) - 1.0), cfg.nominal_width_m / (np.exp(w * T) + 1.0)])
+    assert cfg.w_offset * np.sum((calm.dcm_end[0] - calm.footsteps[0] - b0) ** 2) <= calm.cost + 1e-12
+    # DCM pushed far to the left of the left stance foot: the right foot cannot cross over,
+    # so the plan with less time left (an earlier touchdown) has the lower cost
+    pushed = np.array([0.0, 0.16])
+    late = plan_footsteps(pushed, stance, True, 0.15, np.zeros(2), 0.0, cfg)
+    early = plan_footsteps(pushed, stance, True, 0.05, np.zeros(2), 0.0, cfg)
+    assert early.cost < late.cost

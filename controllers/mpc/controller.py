@@ -2,7 +2,8 @@
 
 Single support of ``step_time_s`` alternates between the feet. At each replanning the
 footstep QP (``controllers.mpc.dcm``) places the next footsteps from the measured DCM, so a
-push moves the next footstep. The swing foot's horizontal reference is re-planned every
+push moves the next footstep, and may end the current step sooner (``adapt_step_time``).
+The swing foot's horizontal reference is re-planned every
 tick towards the latest footstep; its height rises to ``swing_apex_m`` and ends slightly
 below the floor. Touchdown ends the step early (after half the swing) or late (the swing
 keeps descending up to ``max_step_time_s``). The stance foot's centre of pressure is set by
