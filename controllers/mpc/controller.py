@@ -246,18 +246,20 @@ class MpcController:
         """Footstep plan from the measured DCM. With ``adapt_step_time`` the current step may
         also end sooner (down to ``min_step_time_s``) where that lowers the plan's cost by more
         than ``step_time_weight`` (T_nominal - T)^2: a pushed robot puts its foot down early."""
-        cfg = self.cfg
-        durations = [self.step_duration]
+        cfg, T_nom = self.cfg, self.step_cfg.step_time_s
+        shorter = []
         if cfg.adapt_step_time:
-            durations += [d for d in np.linspace(cfg.min_step_time_s, self.step_duration, 4)[:-1]
-                          if d - elapsed >= cfg.swing_min_replan_s]
+            shorter = [d for d in np.linspace(cfg.min_step_time_s, self.step_duration, 4)[:-1]
+                       if d - elapsed >= cfg.swing_min_replan_s]
         best, best_cost, best_duration = None, math.inf, self.step_duration
-        for duration in durations:
+        for duration in [self.step_duration] + shorter[::-1]:
+            penalty = cfg.step_time_weight * (T_nom - duration) ** 2
+            if penalty >= best_cost:  # costs are >= 0: no shorter step can win any more
+                break
             plan = plan_footsteps(xi, self.foot_center(self.stance)[:2], self.stance == LEFT, duration - elapsed,
                                   command[:2] + self.speed_correction, self.yaw_des, self.step_cfg)
-            cost = plan.cost + cfg.step_time_weight * (self.step_cfg.step_time_s - duration) ** 2
-            if plan.status == "solved" and cost < best_cost:
-                best, best_cost, best_duration = plan, cost, duration
+            if plan.status == "solved" and plan.cost + penalty < best_cost:
+                best, best_cost, best_duration = plan, plan.cost + penalty, duration
         if best is None:
             self.stats["plan_failures"] += 1
             if self.target is not None:
