@@ -71,3 +71,10 @@ def test_episode_metrics_on_a_synthetic_walk():
     assert out["body_height_std_m"] == pytest.approx(0.01 / math.sqrt(2), rel=1e-2)
     assert out["cost_of_transport"] == pytest.approx(12.0 / (5.0 * 9.81 * 0.8))
     assert out["duration_s"] == pytest.approx(5.0) and out["measured_s"] == pytest.approx(4.0)
+
+
+def test_mean_yaw_rate_unwraps_the_heading():
+    t = np.arange(0.0, 20.0, 0.001)
+    yaw = np.angle(np.exp(1j * 0.3 * t))  # 6 rad in 20 s: wraps past +pi once
+    assert abs(metrics.mean_yaw_rate(yaw, t[-1] - t[0]) - 0.3) < 1e-6
+    assert math.isnan(metrics.mean_yaw_rate(yaw[:1], 0.0))
