@@ -34,11 +34,18 @@ def available() -> list[str]:
 
 
 def is_known(name: str) -> bool:
-    """A registered name, or "package.module:Factory" naming a user's controller class."""
+    """A registered name, "package.module:Factory" naming a user's controller class, or
+    "NAME=CHECKPOINT" (a learned controller on another checkpoint file)."""
+    if "=" in name:
+        base, path = name.split("=", 1)
+        return bool(path) and is_known(base)
     return name in _FACTORIES or name in _LAZY or (":" in name and all(name.split(":", 1)))
 
 
 def make(name: str, **kwargs) -> Controller:
+    if "=" in name:  # e.g. "ppo=runs/ppo/checkpoint.pt"
+        base, path = name.split("=", 1)
+        return make(base, checkpoint=path, **kwargs)
     if ":" in name and name not in _FACTORIES:
         import importlib
 
@@ -54,6 +61,30 @@ def make(name: str, **kwargs) -> Controller:
     if name not in _FACTORIES:
         raise UnknownControllerError(f"unknown controller {name!r}; available: {', '.join(available())}")
     return _FACTORIES[name](**kwargs)
+
+
+class ControllerError(ValueError):
+    """A controller name that cannot be turned into a working controller (one-line message)."""
+
+
+def resolve(name: str, **kwargs) -> Controller:
+    """``make`` for user input: every failure (unknown name, a ``module:Factory`` that does
+    not import, something that is not a controller, a missing or corrupt checkpoint) becomes
+    one :class:`ControllerError` line. Shared by compare, push and view."""
+    if not is_known(name):
+        raise ControllerError(f"unknown controller {name!r}; available: {', '.join(available())} "
+                              "(or package.module:Factory)")
+    try:
+        controller = make(name, **kwargs)
+    except UnknownControllerError as exc:
+        raise ControllerError(str(exc)) from None
+    except Exception as exc:
+        raise ControllerError(f"controller {name!r} cannot be created: {type(exc).__name__}: {exc}") from None
+    missing = [a for a in ("reset", "act", "control_period_s", "command_mode") if not hasattr(controller, a)]
+    if missing:
+        raise ControllerError(f"{name!r} made a {type(controller).__name__}, not a controller "
+                              f"(missing {', '.join(missing)}; see sim/controller.py)")
+    return controller
 
 
 def _register_builtins() -> None:

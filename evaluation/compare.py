@@ -4,8 +4,13 @@
 
 Each (controller, speed, run) is one harness episode; run r uses seed ``seed + r`` (it
 perturbs the initial joint angles). Metrics are measured after ``--warmup`` seconds.
-Results go to ``--out`` (summary.json, summary.csv, report.md), rewritten atomically after
-every finished run; re-running with the same ``--out`` skips the runs already there.
+
+Every finished trial is written atomically to ``--out``/trials/<key>.json, its key a digest
+of everything that changes its result (controller, its options and checkpoint hashes, the
+model file, command, duration, warm-up, seed). Re-running with the same ``--out`` runs only
+the trials whose key is not there. summary.json, summary.csv and report.md are rebuilt from
+all trials in the folder made with the request's settings (any controller or speed, with
+its current checkpoint); trials made with other settings stay on disk, out of the summary.
 """
 
 from __future__ import annotations
@@ -13,8 +18,9 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import math
+import os
+import re
 import sys
 from datetime import datetime
 from pathlib import Path
@@ -22,7 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from controllers import registry
-from evaluation.trials import TrialSpec, default_jobs, run_trials, write_json_atomic, write_text_atomic
+from evaluation.trials import (
+    TrialSpec, clean_floats, controller_fingerprint, default_jobs, load_records, run_trials, write_json_atomic,
+    write_text_atomic,
+)
 
 SUMMARY_FIELDS = (
     "controller", "speed_cmd_mps", "run", "seed", "fell", "duration_s", "speed_mean_mps", "speed_error_mps",
@@ -68,18 +77,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args.controller_names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not args.controller_names:
         raise UsageError("--controllers is empty; give names such as --controllers stand,zero")
-    known = registry.available()
-    for name in args.controller_names:
-        if not registry.is_known(name):
-            raise UsageError(f"unknown controller {name!r}; available: {', '.join(known)} (fix --controllers)")
+    args.fingerprints = {}
     for name in args.controller_names:
         try:
-            registry.make(name)
-        except Exception as exc:  # e.g. a missing or corrupt checkpoint
-            raise UsageError(f"controller {name!r} cannot be created: {exc}")
+            args.fingerprints[name] = controller_fingerprint(name, registry.resolve(name))
+        except registry.ControllerError as exc:
+            raise UsageError(f"{exc} (fix --controllers)")
     args.speed_list = _float_list(args.speeds, "speeds")
     if any(abs(v) > 1.0 for v in args.speed_list):
         raise UsageError(f"--speeds {args.speeds}: BRUCE walks at |v| <= 1.0 m/s; give speeds in m/s")
+    if not math.isfinite(args.vy) or abs(args.vy) > 0.5:
+        raise UsageError(f"--vy must be a finite lateral speed within +-0.5 m/s, got {args.vy}")
+    if not math.isfinite(args.yaw_rate) or abs(args.yaw_rate) > 2.0:
+        raise UsageError(f"--yaw-rate must be a finite turning rate within +-2 rad/s, got {args.yaw_rate}")
     if not args.duration > 0 or not math.isfinite(args.duration):
         raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
     if not 0 <= args.warmup < args.duration:
@@ -91,10 +101,25 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.out is None:
         args.out = str(Path("results") / f"compare-{datetime.now().strftime('%Y%m%d-%H%M%S')}")
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    out = Path(args.out)
+    check_out_dir(Path(args.out))
+    return args
+
+
+def check_out_dir(out: Path) -> None:
+    """An --out folder that exists (or can be made in an existing folder) and is writable."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} is a file, not a folder; give a folder")
     if not out.parent.is_dir():
         raise UsageError(f"--out {out}: parent folder {out.parent} does not exist; create it first (mkdir -p {out.parent})")
-    return args
+    if not os.access(out if out.exists() else out.parent, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {out}: no permission to write there; choose another folder")
+    try:
+        out.mkdir(exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc}); choose another folder")
 
 
 def aggregate(records: list[dict]) -> list[dict]:
@@ -157,13 +182,35 @@ def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> N
     write_text_atomic(out / "report.md", "\n".join(report))
 
 
+def file_stem(controller: str) -> str:
+    """A controller name ("ppo=runs/x/checkpoint.pt", "pkg.mod:Factory") as a safe file name."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", controller).strip("_")
+
+
+def current_fingerprints(stored: dict[str, dict], requested: dict[str, str]) -> dict[str, str | None]:
+    """Fingerprint of every controller that has stored trials, as its files are now."""
+    current = dict(requested)
+    for name in {r["controller"] for r in stored.values()} - set(current):
+        try:
+            current[name] = controller_fingerprint(name)
+        except Exception:  # a controller that no longer exists: its trials stay out
+            current[name] = None
+    return current
+
+
+def summary_records(stored: dict[str, dict], settings: str, fingerprints: dict) -> list[dict]:
+    """The stored trials made with these settings, of controllers whose files are unchanged."""
+    return [r for r in stored.values()
+            if r.get("settings_key") == settings and r.get("fingerprint") == fingerprints.get(r["controller"])]
+
+
 def write_figures(out: Path, records: list[dict], args) -> list[Path]:
     from evaluation.figures import power_bars, trace_figures
 
     traces = {}
     for ctrl in args.controller_names:
         for speed in args.speed_list:
-            for folder, name in (("traces", f"{ctrl}_v{speed:.3f}.npz"), ("records", f"{ctrl}_v{speed:.3f}_run0.npz")):
+            for folder, name in (("traces", f"{file_stem(ctrl)}_v{speed:.3f}.npz"), ("records", f"{file_stem(ctrl)}_v{speed:.3f}_run0.npz")):
                 if (out / folder / name).exists():
                     traces[(ctrl, speed)] = out / folder / name
     paths = [power_bars(aggregate(records), out / "power.png")] + trace_figures(traces, args.warmup, out)
@@ -180,40 +227,40 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     args.argv = argv
     out = Path(args.out)
-    out.mkdir(exist_ok=True)
     (out / "traces").mkdir(exist_ok=True)
+    (out / "trials").mkdir(exist_ok=True)
     if args.save_records:
         (out / "records").mkdir(exist_ok=True)
-
-    done: dict[tuple, dict] = {}
-    if (out / "summary.json").exists():
-        try:
-            for r in json.loads((out / "summary.json").read_text()):
-                done[(r["controller"], round(r["speed_cmd_mps"], 6), r["run"], r["seed"])] = r
-        except (json.JSONDecodeError, KeyError, TypeError):
-            print(f"warning: {out / 'summary.json'} is unreadable; starting over", file=sys.stderr)
 
     specs = []
     for ctrl in args.controller_names:
         for speed in args.speed_list:
             for run in range(args.runs):
-                rec = str(out / "records" / f"{ctrl}_v{speed:.3f}_run{run}.npz") if args.save_records else None
+                rec = str(out / "records" / f"{file_stem(ctrl)}_v{speed:.3f}_run{run}.npz") if args.save_records else None
                 if run == 0 and not args.save_records:  # one trace per group for the figures
-                    rec = str(out / "traces" / f"{ctrl}_v{speed:.3f}.npz")
+                    rec = str(out / "traces" / f"{file_stem(ctrl)}_v{speed:.3f}.npz")
                 specs.append(TrialSpec(controller=ctrl, speed_cmd_mps=speed, run=run, seed=args.seed + run,
                                        duration_s=args.duration, warmup_s=args.warmup, vy_cmd_mps=args.vy,
-                                       yaw_rate_cmd_radps=args.yaw_rate, record_path=rec))
-    wanted = {s.key for s in specs}
-    records = [r for k, r in done.items() if k in wanted]
-    todo = [s for s in specs if s.key not in done]
+                                       yaw_rate_cmd_radps=args.yaw_rate, fingerprint=args.fingerprints[ctrl],
+                                       record_path=rec))
+    stored = load_records(out / "trials", "trial_key")
+    todo = [s for s in specs if s.key not in stored]
     if len(todo) < len(specs):
         print(f"resuming: {len(specs) - len(todo)} of {len(specs)} runs already in {out}", file=sys.stderr)
+    settings = specs[0].settings_key
+    fingerprints = current_fingerprints(stored, args.fingerprints)
+    other = [r for r in stored.values() if r.get("settings_key") != settings]
+    if other:
+        print(f"note: {len(other)} trials in {out}/trials were made with other settings (duration, warm-up, "
+              f"command, seed); kept on disk, left out of this summary", file=sys.stderr)
 
     def on_result(spec, record):
-        records.append(record)
-        write_summary(out, records, args)
+        write_json_atomic(out / "trials" / f"{spec.key}.json", record)
+        stored[spec.key] = clean_floats(record)  # as a resumed run reads it back
+        write_summary(out, summary_records(stored, settings, fingerprints), args)
 
     run_trials(todo, jobs=args.jobs, desc="compare", on_result=on_result)
+    records = summary_records(stored, settings, fingerprints)
     write_summary(out, records, args)
     figures = write_figures(out, records, args)
     print(format_table(aggregate(records)))

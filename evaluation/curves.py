@@ -15,9 +15,12 @@ PANELS = (
     ("episode_length_s", "episode length [s]"),
     ("reward_per_step", "reward per step"),
     ("energy_cost_w", "energy cost: mean Σ|τ q̇| [W]"),
+    ("curriculum_weight", "training wheels w (2: assist + reference, 0: none)"),
+    ("speed_ratio", "forward speed / command"),
     ("mirror_cost", "mirror cost"),
     ("lambda_energy", "λ energy"),
     ("lambda_mirror", "λ mirror"),
+    ("reward/tracking_lin_vel", "velocity tracking term"),
 )
 
 
@@ -35,7 +38,7 @@ def plot_runs(runs: list[Path], out: Path, limits: dict | None = None) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+    fig, axes = plt.subplots(3, 3, figsize=(13, 9.5), sharex=True)
     for run in runs:
         data = read_progress(run)
         if not data:
@@ -49,7 +52,7 @@ def plot_runs(runs: list[Path], out: Path, limits: dict | None = None) -> Path:
         ax.grid(alpha=0.3)
         if limits and key in limits:
             ax.axhline(limits[key], color="k", ls="--", lw=0.8, label="threshold")
-    for ax in axes[1]:
+    for ax in axes[-1]:
         ax.set_xlabel("environment steps [millions]")
     axes[0, 0].legend(fontsize=8)
     fig.tight_layout()

@@ -12,8 +12,11 @@ on the floor) within 3 s after the push ends.**
 Each (controller, duration, moment) walks to the moment once; every trial of its
 bisections then starts from that snapshot (simulator + controller state) instead of
 re-simulating the warm-up. Tasks run in parallel processes (--jobs) or on a Ray cluster
-(--executor ray). push.json / push.csv are rewritten atomically after every task, and a
-re-run with the same --out skips finished tasks.
+(--executor ray). Each finished task is written atomically to --out/tasks/<key>.json, its
+key a digest of everything that changes its result (controller and its checkpoint hashes,
+the model file, duration, moment, speed, warm-up, bisection range and resolution, seed,
+directions); a re-run with the same --out runs only the tasks whose key is not there.
+push.json / push.csv are rebuilt from all stored tasks made with the request's settings.
 """
 
 from __future__ import annotations
@@ -21,7 +24,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import math
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -30,7 +32,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from evaluation.trials import default_jobs, worker_context, write_json_atomic, write_text_atomic
+from evaluation.trials import (
+    controller_fingerprint, default_jobs, digest, load_records, worker_context, write_json_atomic, write_text_atomic,
+)
 
 DIRECTIONS_DEG = tuple(range(0, 360, 45))
 MOMENTS = ("liftoff_left", "liftoff_right")
@@ -48,10 +52,19 @@ class PushTask:
     resolution_n: float = 1.0
     seed: int = 0
     directions_deg: tuple = DIRECTIONS_DEG
+    fingerprint: str = ""
+    """:func:`evaluation.trials.controller_fingerprint` of the controller."""
 
     @property
     def key(self) -> str:
-        return f"{self.controller}|{self.duration_s:g}|{self.moment}"
+        """Identity of the task: a digest of everything that changes its result."""
+        return digest(asdict(self))
+
+    @property
+    def settings_key(self) -> str:
+        """Identity of the sweep's settings (not controller, duration or moment)."""
+        return digest({k: v for k, v in asdict(self).items()
+                       if k not in ("controller", "duration_s", "moment", "fingerprint")})
 
 
 def _config(task: PushTask, pushes=(), duration_s=None):
@@ -105,7 +118,8 @@ def bisect(task: PushTask, snapshot, direction_deg: float) -> tuple[float, int]:
 
 def run_task(task: PushTask) -> dict:
     """All directions of one (controller, duration, moment); errors become a record."""
-    out = {"task": asdict(task), "key": task.key, "thresholds_n": {}, "trials": 0, "error": None}
+    out = {"task": asdict(task), "key": task.key, "settings_key": task.settings_key, "controller": task.controller,
+           "fingerprint": task.fingerprint, "thresholds_n": {}, "trials": 0, "error": None}
     try:
         snapshot = take_snapshot(task)
         out["push_time_s"] = snapshot.step * _config(task).timestep_s
@@ -215,6 +229,7 @@ def execute(tasks: list[PushTask], *, executor: str, jobs: int, ray_address: str
 
 def main(argv=None) -> int:
     from controllers import registry
+    from evaluation.compare import UsageError, check_out_dir, current_fingerprints, summary_records
 
     p = argparse.ArgumentParser(prog="python -m evaluation.push", description=__doc__.split("\n\n")[0])
     p.add_argument("--controllers", default="mpc,ppo,eco")
@@ -236,59 +251,72 @@ def main(argv=None) -> int:
         return 2
 
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not names:
+        return fail("--controllers is empty; give names such as --controllers mpc,eco")
+    fingerprints = {}
     for name in names:
-        if not registry.is_known(name):
-            return fail(f"unknown controller {name!r}; available: {', '.join(registry.available())} (fix --controllers)")
         try:
-            registry.make(name)
-        except Exception as exc:
-            return fail(f"controller {name!r} cannot be created: {exc}")
+            fingerprints[name] = controller_fingerprint(name, registry.resolve(name))
+        except registry.ControllerError as exc:
+            return fail(f"{exc} (fix --controllers)")
     try:
         durations = [float(x) for x in args.durations.split(",") if x.strip()]
         directions = tuple(float(x) for x in args.directions.split(",") if x.strip())
     except ValueError:
         return fail("--durations and --directions must be comma-separated numbers (e.g. --durations 0.1,0.2)")
-    if not durations or any(d <= 0 for d in durations):
-        return fail("--durations must be positive seconds")
-    if not args.max_force > 0 or not args.resolution > 0:
-        return fail("--max-force and --resolution must be positive")
+    if not durations or not all(math.isfinite(d) and 0 < d <= 5.0 for d in durations):
+        return fail(f"--durations must be finite push lengths in (0, 5] s, got {args.durations!r}")
+    if not directions or not all(math.isfinite(a) and 0 <= a < 360 for a in directions):
+        return fail(f"--directions must be finite angles in [0, 360) degrees, got {args.directions!r}")
+    if not all(math.isfinite(v) and v > 0 for v in (args.max_force, args.resolution)) or args.resolution > args.max_force:
+        return fail(f"--max-force and --resolution must be finite, positive and resolution <= max-force, "
+                    f"got {args.max_force} and {args.resolution}")
+    if not math.isfinite(args.speed) or abs(args.speed) > 1.0:
+        return fail(f"--speed must be a finite speed within +-1 m/s, got {args.speed}")
+    if not math.isfinite(args.warmup) or args.warmup < 0:
+        return fail(f"--warmup must be a finite, non-negative number of seconds, got {args.warmup}")
     out = Path(args.out)
-    if not out.parent.is_dir():
-        return fail(f"--out {out}: parent folder {out.parent} does not exist; create it first")
-    out.mkdir(exist_ok=True)
+    try:
+        check_out_dir(out)
+    except UsageError as exc:
+        return fail(str(exc))
+    (out / "tasks").mkdir(exist_ok=True)
 
-    tasks = [PushTask(c, d, m, args.speed, args.warmup, args.max_force, args.resolution, args.seed, directions)
-             for c in names for d in durations for m in MOMENTS]
-    results: dict[str, dict] = {}
-    if (out / "push.json").exists():
-        try:
-            for r in json.loads((out / "push.json").read_text())["tasks"]:
-                if r.get("error") is None:
-                    results[r["key"]] = r
-        except (json.JSONDecodeError, KeyError, TypeError):
-            print(f"warning: {out / 'push.json'} is unreadable; starting over", file=sys.stderr)
-    wanted = {t.key for t in tasks}
-    results = {k: v for k, v in results.items() if k in wanted}
-    todo = [t for t in tasks if t.key not in results]
+    tasks = [PushTask(c, d, m, args.speed, args.warmup, args.max_force, args.resolution, args.seed, directions,
+                      fingerprints[c]) for c in names for d in durations for m in MOMENTS]
+    stored = load_records(out / "tasks", "key")
+    todo = [t for t in tasks if t.key not in stored]
     if len(todo) < len(tasks):
         print(f"resuming: {len(tasks) - len(todo)} of {len(tasks)} tasks already in {out}", file=sys.stderr)
+    settings = tasks[0].settings_key
+    current = current_fingerprints(stored, fingerprints)
+    other = [r for r in stored.values() if r.get("settings_key") != settings]
+    if other:
+        print(f"note: {len(other)} tasks in {out}/tasks were made with other settings (speed, directions, force "
+              f"range, warm-up, seed); kept on disk, left out of push.json", file=sys.stderr)
+
+    def matching() -> list[dict]:
+        return summary_records(stored, settings, current)
 
     def on_result(r: dict) -> None:
-        results[r["key"]] = r
-        write_outputs(out, list(results.values()))
+        if r["error"] is None:  # failed tasks are reported, and tried again by the next run
+            write_json_atomic(out / "tasks" / f"{r['key']}.json", r)
+        stored[r["key"]] = r
+        write_outputs(out, matching())
 
     execute(todo, executor=args.executor, jobs=args.jobs, ray_address=args.ray_address, on_result=on_result)
-    rows = write_outputs(out, list(results.values()))
+    results = matching()
+    rows = write_outputs(out, results)
     for d in durations:
         polar_plot(rows, d, out / f"push_polar_{d:g}s.png", args.max_force)
-    print(f"{'controller':<10} {'dur[s]':>6} " + " ".join(f"{int(a):>5}°" for a in directions) + "   (threshold N)")
+    print(f"{'controller':<10} {'dur[s]':>6} " + " ".join(f"{f'{a:g}°':>6}" for a in directions) + "   (threshold N)")
     for c in names:
         for d in durations:
             sel = {r["direction_deg"]: r for r in rows if r["controller"] == c and r["duration_s"] == d}
             cells = " ".join(f"{sel[a]['threshold_n']:>6.0f}" if sel.get(a) and sel[a]["threshold_n"] is not None
                              else f"{'-':>6}" for a in directions)
             print(f"{c:<10} {d:>6g} {cells}")
-    for r in results.values():
+    for r in results:
         if r["error"]:
             print(f"failed: {r['key']}: {r['error']}", file=sys.stderr)
     print(f"results written to {out}/ (push.json, push.csv, push_polar_*.png); survival = no fall within "

@@ -6,9 +6,11 @@ in parallel worker processes, with a progress bar.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
+import sys
 import tempfile
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -36,12 +38,51 @@ class TrialSpec:
     pushes: tuple[PushSpec, ...] = ()
     init_joint_noise_rad: float = 0.02
     controller_kwargs: dict = field(default_factory=dict)
+    fingerprint: str = ""
+    """:func:`controller_fingerprint` of the controller: its files (checkpoints) and the model."""
     record_path: str | None = None
     """Where to save the per-step record (.npz); None keeps only the summary."""
 
     @property
-    def key(self) -> tuple:
-        return (self.controller, round(self.speed_cmd_mps, 6), self.run, self.seed)
+    def key(self) -> str:
+        """Identity of the trial: a digest of everything that changes its result."""
+        return digest({k: v for k, v in asdict(self).items() if k != "record_path"})
+
+    @property
+    def settings_key(self) -> str:
+        """Identity of the request's settings shared by all its trials (not controller, speed or run)."""
+        own = ("controller", "speed_cmd_mps", "run", "seed", "controller_kwargs", "fingerprint", "record_path")
+        return digest({**{k: v for k, v in asdict(self).items() if k not in own}, "seed_of_run0": self.seed - self.run})
+
+
+def digest(payload) -> str:
+    """Short stable hash of a JSON-able payload (floats rounded to 9 digits)."""
+    def norm(x):
+        if isinstance(x, float):
+            return round(x, 9)
+        if isinstance(x, dict):
+            return {str(k): norm(v) for k, v in sorted(x.items())}
+        if isinstance(x, (list, tuple)):
+            return [norm(v) for v in x]
+        return x
+    text = json.dumps(norm(payload), sort_keys=True, default=_json_default)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def file_digest(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def controller_fingerprint(name: str, controller=None, **kwargs) -> str:
+    """What besides a trial's own settings changes a controller's results: its name and
+    options, the files it loads (``controller.fingerprint()``, e.g. checkpoint hashes) and
+    the robot model file."""
+    from controllers.registry import resolve
+    from sim.robot import MODEL_FILE
+
+    controller = controller if controller is not None else resolve(name, **kwargs)
+    own = controller.fingerprint() if hasattr(controller, "fingerprint") else None
+    return digest({"name": name, "kwargs": kwargs, "files": own, "model": file_digest(MODEL_FILE)})
 
 
 def episode_config(spec: TrialSpec) -> EpisodeConfig:
@@ -58,7 +99,8 @@ def run_trial(spec: TrialSpec) -> dict:
     """Run one trial; any exception becomes a failed record carrying its message."""
     from controllers.registry import make
 
-    base = dict(controller=spec.controller, speed_cmd_mps=spec.speed_cmd_mps, run=spec.run, seed=spec.seed)
+    base = dict(controller=spec.controller, speed_cmd_mps=spec.speed_cmd_mps, run=spec.run, seed=spec.seed,
+                trial_key=spec.key, settings_key=spec.settings_key, fingerprint=spec.fingerprint)
     try:
         result = run_episode(make(spec.controller, **spec.controller_kwargs), episode_config(spec))
         if spec.record_path:
@@ -153,6 +195,19 @@ def write_text_atomic(path: Path, text: str) -> None:
     with os.fdopen(fd, "w") as fh:
         fh.write(text)
     os.replace(tmp, path)
+
+
+def load_records(folder: Path, key_field: str) -> dict[str, dict]:
+    """key -> record of every readable JSON record in the folder (an unreadable one is
+    reported and left out, so that its trial runs again)."""
+    out = {}
+    for path in sorted(Path(folder).glob("*.json")):
+        try:
+            record = json.loads(path.read_text())
+            out[record[key_field]] = record
+        except (OSError, json.JSONDecodeError, KeyError, TypeError):
+            print(f"warning: {path} is unreadable; it will run again", file=sys.stderr)
+    return out
 
 
 def spec_dict(spec: TrialSpec) -> dict:

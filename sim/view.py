@@ -10,6 +10,7 @@ of (or besides) the live view.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -117,11 +118,14 @@ def main(argv: list[str] | None = None) -> int:
     from controllers import registry
     from sim.harness import EpisodeConfig, Simulation, VelocityCommand, run_episode
 
-    if args.controller not in registry.available():
-        print(f"error: unknown controller {args.controller!r}; available: {', '.join(registry.available())}", file=sys.stderr)
+    try:
+        controller = registry.resolve(args.controller)
+    except registry.ControllerError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
-    if not args.duration > 0:
-        print(f"error: --duration must be positive, got {args.duration}", file=sys.stderr)
+    if not (args.duration > 0 and math.isfinite(args.duration)) or not math.isfinite(args.speed):
+        print(f"error: --duration must be a positive number of seconds and --speed finite, got "
+              f"{args.duration}, {args.speed}", file=sys.stderr)
         return 2
     if args.record and not Path(args.record).resolve().parent.is_dir():
         print(f"error: --record {args.record}: its folder does not exist; create it first", file=sys.stderr)
@@ -130,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     import meshcat
 
     sim = Simulation()
-    result = run_episode(registry.make(args.controller),
+    result = run_episode(controller,
                          EpisodeConfig(duration_s=args.duration, command=VelocityCommand.constant(args.speed)), sim)
     status = f"fell at {result.fall_time_s:.2f} s ({result.fall_reason})" if result.fell else "did not fall"
     print(f"{args.controller}: simulated {result.record.t[-1] + 0.001:.2f} s, {status}")

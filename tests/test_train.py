@@ -49,7 +49,7 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path):
 
 def test_policy_controller_runs_in_the_harness_and_exports(tmp_path):
     out = tmp_path / "run"
-    assert train_main(["--algo", "ppo", "--iterations", "1", "--out", str(out), *SMALL]) == 0
+    assert train_main(["--algo", "ppo", "--iterations", "1", "--no-curriculum", "--out", str(out), *SMALL]) == 0
     controller = PolicyController("ppo", checkpoint=out / "checkpoint.pt")
     result = run_episode(controller, EpisodeConfig(duration_s=0.5, command=VelocityCommand.constant(0.1)))
     assert len(result.record.t) > 0 and not result.failed
@@ -91,3 +91,55 @@ def test_resume_with_another_reward_set_widens_the_log(tmp_path):
     assert [r["iteration"] for r in log] == ["1", "2", "3"]
     assert log[0]["reward/low_speed"] == "" and log[2]["reward/low_speed"] != ""
     assert 0.0 <= float(log[2]["reward/tracking_lin_vel"]) <= 1.0
+
+
+def test_resume_can_start_the_robust_phase_and_records_it(tmp_path):
+    import json
+
+    out = tmp_path / "run"
+    assert train_main(["--algo", "ppo", "--iterations", "1", "--out", str(out), *SMALL]) == 0
+    assert json.loads((out / "config.json").read_text())["env"]["randomization"]["payload_kg"] is None
+    assert train_main(["--resume", str(out), "--iterations", "2", "--robust", "--speed-range", "0.1,0.2",
+                       "--no-progress"]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["env"]["randomization"]["payload_kg"] == [-0.5, 0.5] and cfg["env"]["command_vx_mps"] == [0.1, 0.2]
+    phases = json.loads((out / "phases.json").read_text())
+    assert phases == [{"iteration": 1, "env_steps": 512, "wall_s": phases[0]["wall_s"], "robust": True,
+                       "command_vx_mps": [0.1, 0.2]}]
+    assert [r["iteration"] for r in rows(out / "progress.csv")] == ["1", "2"]
+
+
+def test_init_from_starts_the_actor_warms_the_critic_and_checks_the_spec(tmp_path, capsys):
+    start = tmp_path / "start"
+    assert train_main(["--algo", "ppo", "--iterations", "1", "--no-curriculum", "--out", str(start), *SMALL]) == 0
+    out = tmp_path / "energy"
+    assert train_main(["--algo", "eco", "--iterations", "3", "--init-from", str(start / "checkpoint.pt"),
+                       "--critic-warmup", "1", "--bc-weight", "1.0", "--bc-until", "2", "--init-std", "0.1",
+                       "--energy-schedule", "240,60,1,3", "--out", str(out), *SMALL]) == 0
+    log = rows(out / "progress.csv")
+    assert [float(r["actor_frozen"]) for r in log] == [1.0, 0.0, 0.0]
+    assert [float(r["bc_weight"]) for r in log] == pytest.approx([1.0, 0.5, 0.0])
+    assert [float(r["energy_limit_w"]) for r in log] == pytest.approx([10.0, 10.0, 6.25])
+    assert [float(r["curriculum_weight"]) for r in log] == [0.0, 0.0, 0.0]  # no training wheels for a walker
+    assert float(log[0]["action_std"]) == pytest.approx(0.1, rel=1e-4)
+    begin = torch.load(start / "checkpoint.pt", weights_only=False)["policy"]
+    end = torch.load(out / "checkpoint.pt", weights_only=False)["policy"]
+    assert torch.equal(begin["obs_norm.mean"], end["obs_norm.mean"])  # the started actor's inputs stay as it knew them
+    assert not torch.equal(begin["actor.0.weight"], end["actor.0.weight"])
+
+    capsys.readouterr()
+    assert train_main(["--algo", "eco", "--iterations", "1", "--init-from", str(start / "checkpoint.pt"),
+                       "--out", str(tmp_path / "bad"), *SMALL, "--obs-frames", "5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--obs-frames 15" in err and len(err.splitlines()) == 1
+
+
+def test_critic_warmup_keeps_the_actor(tmp_path):
+    start = tmp_path / "start"
+    assert train_main(["--algo", "ppo", "--iterations", "1", "--no-curriculum", "--out", str(start), *SMALL]) == 0
+    out = tmp_path / "warm"
+    assert train_main(["--algo", "ppo", "--iterations", "1", "--init-from", str(start / "checkpoint.pt"),
+                       "--critic-warmup", "5", "--out", str(out), *SMALL]) == 0
+    begin = torch.load(start / "checkpoint.pt", weights_only=False)["policy"]
+    end = torch.load(out / "checkpoint.pt", weights_only=False)["policy"]
+    assert all(torch.equal(begin[k], end[k]) for k in begin if k.startswith("actor."))

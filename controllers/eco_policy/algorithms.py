@@ -110,13 +110,15 @@ class ConstrainedPPO:
         self.lambdas = torch.full((2,), float(config.lambda_init), requires_grad=True)
         self.lambda_optimizer = torch.optim.Adam([self.lambdas], lr=config.lambda_lr)
         self.crpo_target = "reward"
+        self.energy_limit_w = config.energy_limit_w
+        """The energy threshold in force (W); a trainer may move it between iterations."""
 
     # ------------------------------------------------------------ constraint bookkeeping
     def update_multipliers(self, energy_cost_w: float, mirror_cost: float) -> None:
         """Between iterations: ECO's Lagrange multipliers (Adam, projected to >= 0)."""
         if self.cfg.algo != "eco":
             return
-        violation = torch.tensor([energy_cost_w - self.cfg.energy_limit_w, mirror_cost - self.cfg.mirror_limit])
+        violation = torch.tensor([energy_cost_w - self.energy_limit_w, mirror_cost - self.cfg.mirror_limit])
         active = torch.tensor([float(self.cfg.use_energy_constraint), float(self.cfg.use_mirror)])
         self.lambda_optimizer.zero_grad()
         loss = -(self.lambdas * violation * active).sum()
@@ -148,7 +150,7 @@ class ConstrainedPPO:
             k = cfg.p3o_kappa
             loss = -surr_reward
             if use_e:
-                loss = loss + k * torch.relu(surr_energy + (energy_cost_w - cfg.energy_limit_w))
+                loss = loss + k * torch.relu(surr_energy + (energy_cost_w - self.energy_limit_w))
             if use_m:
                 loss = loss + k * torch.relu(mirror - cfg.mirror_limit)
             return loss
@@ -156,7 +158,7 @@ class ConstrainedPPO:
             def weight(kappa, cost, limit):
                 slack = limit - cost
                 return cfg.ipo_max_penalty if slack <= kappa / cfg.ipo_max_penalty else kappa / slack
-            w_e = weight(cfg.ipo_kappa[0], energy_cost_w, cfg.energy_limit_w) if use_e else 0.0
+            w_e = weight(cfg.ipo_kappa[0], energy_cost_w, self.energy_limit_w) if use_e else 0.0
             w_m = weight(cfg.ipo_kappa[1], mirror_cost, cfg.mirror_limit) if use_m else 0.0
             return -surr_reward + w_e * surr_energy + w_m * mirror
         if algo == "crpo":
@@ -170,7 +172,7 @@ class ConstrainedPPO:
     def choose_crpo_target(self, energy_cost_w: float, mirror_cost: float) -> None:
         """CRPO: optimize a violated constraint alone (energy first), else the reward."""
         cfg = self.cfg
-        if cfg.use_energy_constraint and energy_cost_w > cfg.energy_limit_w:
+        if cfg.use_energy_constraint and energy_cost_w > self.energy_limit_w:
             self.crpo_target = "energy"
         elif cfg.use_mirror and mirror_cost > cfg.mirror_limit:
             self.crpo_target = "mirror"
@@ -178,11 +180,17 @@ class ConstrainedPPO:
             self.crpo_target = "reward"
 
     # ------------------------------------------------------------ the PPO update
-    def update(self, batch: Batch, energy_cost_w: float, mirror_cost: float, generator=None) -> dict:
+    def update(self, batch: Batch, energy_cost_w: float, mirror_cost: float, generator=None, actor_frozen: bool = False,
+               bc_reference=None, bc_weight: float = 0.0) -> dict:
         """Run the epochs of minibatch updates; ``energy_cost_w`` / ``mirror_cost`` are this
-        iteration's estimates of the constrained quantities (before the update)."""
+        iteration's estimates of the constrained quantities (before the update).
+
+        ``actor_frozen``: only the value function(s) learn (a warm-up after --init-from); the
+        multipliers and the learning rate hold. ``bc_reference(obs) -> action mean`` with
+        ``bc_weight`` > 0 adds bc_weight * ||mu(s) - mu_ref(s)||^2 to the policy loss."""
         cfg = self.cfg
-        self.update_multipliers(energy_cost_w, mirror_cost)
+        if not actor_frozen:
+            self.update_multipliers(energy_cost_w, mirror_cost)
         if cfg.algo == "crpo":
             self.choose_crpo_target(energy_cost_w, mirror_cost)
         adv, cadv = batch.advantages, batch.cost_advantages
@@ -206,6 +214,12 @@ class ConstrainedPPO:
                 surr_c = torch.max(ratio * cadv[i], clipped * cadv[i]).mean()
                 mirror = self.mirror_loss(batch.obs[i], dist.mean)
                 loss_pi = self.policy_loss(surr_r, surr_c, mirror, energy_cost_w, mirror_cost)
+                if bc_reference is not None and bc_weight > 0:
+                    with torch.no_grad():
+                        target = bc_reference(batch.obs[i])
+                    loss_pi = loss_pi + bc_weight * ((dist.mean - target) ** 2).sum(-1).mean()
+                if actor_frozen:
+                    loss_pi = loss_pi * 0.0
 
                 value = self.policy.value(batch.critic_obs[i])
                 v_clipped = batch.values[i] + (value - batch.values[i]).clamp(-cfg.value_clip, cfg.value_clip)
@@ -214,7 +228,7 @@ class ConstrainedPPO:
                     cost_value = self.policy.cost_values(batch.critic_obs[i])[0]
                     loss_v = loss_v + ((cost_value - batch.cost_returns[i]) ** 2).mean()
                 entropy = dist.entropy().sum(-1).mean()
-                loss = loss_pi + cfg.value_coef * loss_v - cfg.entropy_coef * entropy
+                loss = loss_pi + cfg.value_coef * loss_v - (0.0 if actor_frozen else cfg.entropy_coef) * entropy
 
                 self.optimizer.zero_grad()
                 loss.backward()
@@ -223,7 +237,7 @@ class ConstrainedPPO:
 
                 with torch.no_grad():
                     kl = ((ratio - 1.0) - log_ratio).mean().item()
-                    if cfg.schedule == "adaptive":
+                    if cfg.schedule == "adaptive" and not actor_frozen:
                         if kl > 2.0 * cfg.desired_kl:
                             self.learning_rate = max(1e-5, self.learning_rate / 1.5)
                         elif 0.0 < kl < 0.5 * cfg.desired_kl:
@@ -247,6 +261,7 @@ class ConstrainedPPO:
 
     def state_dict(self) -> dict:
         return {"optimizer": self.optimizer.state_dict(), "lambdas": self.lambdas.detach().clone(),
+                "energy_limit_w": self.energy_limit_w,
                 "lambda_optimizer": self.lambda_optimizer.state_dict(), "learning_rate": self.learning_rate,
                 "crpo_target": self.crpo_target}
 
@@ -257,5 +272,6 @@ class ConstrainedPPO:
         self.lambda_optimizer.load_state_dict(state["lambda_optimizer"])
         self.learning_rate = state["learning_rate"]
         self.crpo_target = state["crpo_target"]
+        self.energy_limit_w = state.get("energy_limit_w", self.cfg.energy_limit_w)
         for g in self.optimizer.param_groups:
             g["lr"] = self.learning_rate

@@ -20,6 +20,7 @@ from mujoco import rollout
 
 from controllers.eco_policy import rewards as R
 from controllers.eco_policy import spec
+from controllers.eco_policy.curriculum import Assist, assist_wrench
 from sim.harness import FallCriteria, cos_tilt, fall_flags
 from sim.robot import (
     KD_LEG, KP_LEG, LEG_JOINT_KINDS, NOMINAL_ARM_Q, NOMINAL_LEG_Q, RobotIndex, load_model, nominal_qpos,
@@ -110,7 +111,12 @@ class EnvConfig:
     action_clip: float = 18.0
     obs_clip: float = 18.0
     stepping_amplitude: tuple = (0.3, -0.6, 0.3)
-    """Swing offsets (hip pitch, knee, ankle) of the optional clock-driven reference."""
+    """Swing offsets (hip pitch, knee, ankle) of the optional clock-driven reference (rad)."""
+    residual_margin_rad: float = 0.2
+    """While the reference is on (weight s > 0) the policy's residual on its joints is bounded
+    to +-(margin + (1 - s) |amplitude|), so that it cannot cancel the stepping."""
+    assist: Assist = field(default_factory=Assist)
+    """Gains of the training-wheels wrench on the base (scaled by ``BruceVecEnv.assist_scale``)."""
     randomization: Randomization = field(default_factory=Randomization)
     perturbations: Perturbations = field(default_factory=Perturbations)
     noise: ObsNoise = field(default_factory=ObsNoise)
@@ -154,6 +160,11 @@ def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v + w * t + np.cross(u, t)
 
 
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate body-frame vectors (N, 3) into the world by quaternions (N, 4)."""
+    return rotate_inverse(q * np.array([1.0, -1.0, -1.0, -1.0]), v)
+
+
 def rpy_to_quat(rpy: np.ndarray) -> np.ndarray:
     cr, sr = np.cos(rpy[:, 0] / 2), np.sin(rpy[:, 0] / 2)
     cp, sp = np.cos(rpy[:, 1] / 2), np.sin(rpy[:, 1] / 2)
@@ -186,6 +197,8 @@ class BruceVecEnv:
         self.only_positive = R.REWARD_SETS[config.reward_set].only_positive
         self.reference_scale = 0.0
         """Weight of the clock-driven stepping reference added to the joint targets (0 = off)."""
+        self.assist_scale = 0.0
+        """Weight of the assist wrench on the base (0 = off)."""
 
         data = mujoco.MjData(self.model)
         data.qpos[:] = nominal_qpos(self.model, idx)
@@ -288,27 +301,47 @@ class BruceVecEnv:
         return (self.episode_step * self.cfg.policy_dt_s / spec.GAIT_CYCLE_S) % 1.0
 
     def joint_targets(self, actions: np.ndarray) -> np.ndarray:
-        """q_des = nominal + reference_scale * stepping reference(phase) + 0.25 * action."""
-        target = NOMINAL_LEG_Q + spec.ACTION_SCALE * actions
-        if self.reference_scale > 0:
-            target = target + self.reference_scale * spec.stepping_reference(self.phase(), self.cfg.stepping_amplitude)
-        return target
+        """q_des = nominal + s * stepping reference(phase) + bounded 0.25 * action (spec.joint_targets)."""
+        return spec.joint_targets(actions, self.phase(), self.reference_scale, self.cfg.stepping_amplitude,
+                                  self.cfg.residual_margin_rad)
 
-    def _controls(self, targets: np.ndarray, push: bool) -> np.ndarray:
+    def assist(self) -> tuple[np.ndarray, np.ndarray]:
+        """World (force, torque) of the training wheels on the base at the current state,
+        held over the next policy step's substeps."""
+        qpos, qvel = self.state[:, self.sl_qpos], self.state[:, self.sl_qvel]
+        quat = qpos[:, 3:7]
+        z_body = rotate(quat, np.tile([0.0, 0.0, 1.0], (len(quat), 1)))
+        tilt_axis = np.cross(z_body, [0.0, 0.0, 1.0])[:, :2]
+        ang_vel_world = rotate(quat, qvel[:, 3:6])[:, :2]
+        yaw = quat_to_rpy(quat)[:, 2]
+        c, s = np.cos(yaw), np.sin(yaw)
+        cmd = self.commands
+        cmd_world = np.stack([c * cmd[:, 0] - s * cmd[:, 1], s * cmd[:, 0] + c * cmd[:, 1]], axis=1)
+        return assist_wrench(tilt_axis, ang_vel_world, cmd_world - qvel[:, :2], self.mass, self.assist_scale,
+                             self.cfg.assist)
+
+    def _controls(self, targets: np.ndarray, push: bool, assist: bool) -> np.ndarray:
+        """Per-substep controls: leg targets (with the action delay), arm targets, and, with a
+        push or the assist, the applied wrench on the base (one path for both)."""
         n, sub, m = self.num_envs, self.cfg.substeps, self.model
-        width = m.nu + (6 * m.nbody if push else 0)
+        width = m.nu + (6 * m.nbody if push or assist else 0)
         ctrl = np.empty((n, sub, width))
         late = np.arange(sub)[None, :] >= self.delay_substeps[:, None]  # (n, sub): new target applies
         ctrl[:, :, self.index.leg_act] = np.where(late[:, :, None], targets[:, None, :], self.targets[:, None, :])
         ctrl[:, :, self.index.arm_act] = self.arm_ctrl
-        if push:
+        if push or assist:
             ctrl[:, :, m.nu:] = 0.0
+            col = m.nu + 6 * self.base_body
+            if assist:
+                force, torque = self.assist()
+                ctrl[:, :, col : col + 3] = force[:, None, :]
+                ctrl[:, :, col + 3 : col + 6] = torque[:, None, :]
+        if push:
             pushes = self.cfg.perturbations
             n_push = max(1, int(round(pushes.push_duration_s / self.cfg.physics_dt_s)))
             force_scale = pushes.push_duration_s / (n_push * self.cfg.physics_dt_s)  # keep the impulse F * 1 ms
-            col = m.nu + 6 * self.base_body
-            ctrl[:, :n_push, col : col + 3] = (self.push_force * force_scale)[:, None, :]
-            ctrl[:, :n_push, col + 3 : col + 6] = (self.push_torque * force_scale)[:, None, :]
+            ctrl[:, :n_push, col : col + 3] += (self.push_force * force_scale)[:, None, :]
+            ctrl[:, :n_push, col + 3 : col + 6] += (self.push_torque * force_scale)[:, None, :]
         return ctrl
 
     def _every(self, interval_s: float | None) -> bool:
@@ -336,9 +369,10 @@ class BruceVecEnv:
             self.state[:, qv : qv + 2] += self.rng.uniform(-pert.impulse_lin_mps, pert.impulse_lin_mps, (n, 2))
             self.state[:, qv + 3 : qv + 6] += self.rng.uniform(-pert.impulse_ang_radps, pert.impulse_ang_radps, (n, 3))
 
-        ctrl = self._controls(targets, push)
+        assist = self.assist_scale > 0
+        ctrl = self._controls(targets, push, assist)
         states, sens = self._rollout.rollout(self.models, self.datas, self.state, ctrl,
-                                             control_spec=PUSH_CONTROL_SPEC if push else CONTROL_SPEC)
+                                             control_spec=PUSH_CONTROL_SPEC if push or assist else CONTROL_SPEC)
         self.state = states[:, -1].copy()
         self.targets = targets
         self.actions_prev2, self.actions_prev, self.actions = self.actions_prev, self.actions, actions
@@ -363,6 +397,7 @@ class BruceVecEnv:
         self._reset_envs(done_ids)
         obs, critic_obs = self._observe(np.arange(n), fill_history=False, reset_ids=done_ids)
         info = {"terms": {k: float(v.mean()) for k, v in terms.items()},
+                "vx_mps": float(ctx["vel_heading"][:, 0].mean()), "command_vx_mps": float(ctx["cmd"][:, 0].mean()),
                 "fall_low": float(low.mean()), "fall_tilt": float(tilted.mean()), "fall_contact": float(touching.mean())}
         return obs, critic_obs, reward.astype(np.float32), energy_cost, fallen, timed_out, info
 
@@ -459,7 +494,8 @@ class BruceVecEnv:
     # ------------------------------------------------------------------ exact resume
     _BUFFERS = ("state", "episode_step", "global_step", "commands", "actions", "actions_prev", "actions_prev2",
                 "targets", "delay_substeps", "euler_bias", "air_time", "contact_prev", "qd_prev", "vel_prev",
-                "push_force", "push_torque", "friction", "mass", "obs_hist", "critic_hist", "reference_scale")
+                "push_force", "push_torque", "friction", "mass", "obs_hist", "critic_hist", "reference_scale",
+                "assist_scale")
     _MODEL_FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "geom_solref", "dof_frictionloss",
                      "dof_armature", "actuator_gainprm", "actuator_biasprm")
 

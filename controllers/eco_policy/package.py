@@ -3,8 +3,10 @@
     python -m controllers.eco_policy.package runs/eco_v0.10 --name eco --tag v0.10 --command "..."
 
 Writes controllers/eco_policy/checkpoints/<name>/<tag>/: checkpoint.pt (the policy only),
-config.json, progress.csv, curves.png and a README.md with the command, seed, environment
-steps, wall-clock time and the last iteration's numbers. The resume state is not copied.
+config.json, progress.csv, phases.json (if any), curves.png and a README.md (the model card:
+command, seed, the training-wheels milestones and phases with their environment steps and
+hours, the last iteration's numbers). With ``--with-resume`` resume.pt is copied too, so
+that a later session can continue the run exactly.
 """
 
 from __future__ import annotations
@@ -21,12 +23,46 @@ from controllers.eco_policy.policy import CHECKPOINT_DIR, load_checkpoint
 from evaluation.curves import plot_runs, read_progress
 
 
-def package(run: Path, name: str, tag: str, command: str, notes: str = "") -> Path:
+def milestones(progress: dict[str, list[float]], episode_length_s: float) -> list[tuple[str, int]]:
+    """(what, row index) of the training-wheels milestones reached in a progress log."""
+    rows = range(len(progress.get("iteration", [])))
+    found = []
+    tests = (
+        ("assist fully faded (w = 1)", lambda i: progress["assist_scale"][i] == 0),
+        ("reference at half weight (w = 0.5)", lambda i: progress["reference_scale"][i] <= 0.5),
+        ("reference fully faded (w = 0)", lambda i: progress["reference_scale"][i] == 0),
+        ("walking milestone: w = 0 and full-length episodes",
+         lambda i: progress["reference_scale"][i] == 0 and progress["assist_scale"][i] == 0
+         and progress["episode_length_s"][i] >= 0.95 * episode_length_s),
+    )
+    if "assist_scale" not in progress:
+        return found
+    for what, test in tests:
+        hit = next((i for i in rows if test(i)), None)
+        if hit is not None:
+            found.append((what, hit))
+    return found
+
+
+def model_card_phases(progress: dict, cfg: dict, phases: list[dict]) -> list[str]:
+    lines = ["## Training wheels and phases", "",
+             "| milestone | iteration | env steps | hours |", "|---|---|---|---|"]
+    for what, i in milestones(progress, cfg["env"]["episode_length_s"]):
+        lines.append(f"| {what} | {progress['iteration'][i]:.0f} | {progress['env_steps'][i]:,.0f} | "
+                     f"{progress['wall_s'][i] / 3600:.2f} |")
+    for ph in phases:
+        changes = ", ".join(f"{k} = {v}" for k, v in ph.items() if k not in ("iteration", "env_steps", "wall_s"))
+        lines.append(f"| phase from here: {changes} | {ph['iteration']} | {ph['env_steps']:,} | {ph['wall_s'] / 3600:.2f} |")
+    return lines + [""]
+
+
+def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_resume: bool = False) -> Path:
     run = Path(run)
     load_checkpoint(run / "checkpoint.pt")  # refuse to package a broken checkpoint
     dest = CHECKPOINT_DIR / name / tag
     dest.mkdir(parents=True, exist_ok=True)
-    for f in ("checkpoint.pt", "config.json", "progress.csv"):
+    files = ["checkpoint.pt", "config.json", "progress.csv"] + (["phases.json"] if (run / "phases.json").exists() else [])
+    for f in files + (["resume.pt"] if with_resume else []):
         shutil.copy2(run / f, dest / f)
     cfg = json.loads((run / "config.json").read_text())
     limit_w = cfg["algo"]["energy_limit_w"] if cfg["algo"]["algo"] != "ppo" else None
@@ -34,21 +70,28 @@ def package(run: Path, name: str, tag: str, command: str, notes: str = "") -> Pa
     blob = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=False)
     progress = read_progress(dest)
     last = {k: v[-1] for k, v in progress.items()}
+    phases = json.loads((run / "phases.json").read_text()) if (run / "phases.json").exists() else []
+    wheels = cfg.get("curriculum", {}).get("enabled", False)
     lines = [
         f"# {name} / {tag}", "",
         f"- algorithm: `{cfg['algo']['algo']}`; seed {cfg['seed']}; command vx {cfg['env']['command_vx_mps']} m/s",
         f"- command: `{command}`",
         f"- iterations {blob['iteration']}, environment steps {blob['env_steps']:,}, "
         f"training wall-clock {blob['wall_s'] / 3600:.2f} h on this machine (2 CPU cores)",
-        f"- stepping reference weight at this checkpoint: {blob.get('reference_scale', 0.0):g} "
-        f"(fade {cfg['reference_fade'][0]} -> {cfg['reference_fade'][1]} iterations; the controller adds it "
-        "when the weight is above zero)",
+        f"- training wheels at this checkpoint: assist {blob.get('assist_scale', 0.0):g}, stepping reference "
+        f"{blob.get('reference_scale', 0.0):g} ("
+        + ("performance-gated fade, see below" if wheels else f"fixed fade {cfg['reference_fade']}")
+        + "); the `ppo` / `eco` controllers refuse a checkpoint with either above zero",
+        f"- domain randomization, observation noise, training pushes: "
+        f"{'on' if cfg['env']['randomization']['payload_kg'] is not None else 'off'} in the last phase",
         f"- last iteration: episode length {last.get('episode_length_s', float('nan')):.2f} s, "
         f"energy cost {last.get('energy_cost_w', float('nan')):.2f} W, mirror cost {last.get('mirror_cost', float('nan')):.3f}, "
         f"lambda energy {last.get('lambda_energy', float('nan')):.4f}, lambda mirror {last.get('lambda_mirror', float('nan')):.4f}",
         "", "Files: `checkpoint.pt` (policy), `config.json` (resolved configuration), `progress.csv` (one row per",
         "iteration, every logged quantity), `curves.png` (reward, episode length, energy, mirror cost, lambdas).", "",
     ]
+    if wheels:
+        lines += model_card_phases(progress, cfg, phases)
     if notes:
         lines += ["## Notes", "", notes, ""]
     (dest / "README.md").write_text("\n".join(lines))
@@ -62,11 +105,12 @@ def main(argv=None) -> int:
     p.add_argument("--tag", required=True, help="sub-folder, e.g. v0.10")
     p.add_argument("--command", default="", help="the training command, for the README")
     p.add_argument("--notes", default="", help="free text appended to the README")
+    p.add_argument("--with-resume", action="store_true", help="also copy resume.pt (exact resume in a later session)")
     args = p.parse_args(argv)
     if not (Path(args.run) / "checkpoint.pt").exists():
         print(f"error: {args.run}/checkpoint.pt not found", file=sys.stderr)
         return 2
-    print(package(Path(args.run), args.name, args.tag, args.command, args.notes))
+    print(package(Path(args.run), args.name, args.tag, args.command, args.notes, args.with_resume))
     return 0
 
 

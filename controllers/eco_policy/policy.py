@@ -5,11 +5,17 @@ Registered names: ``ppo`` and ``eco`` (and any other folder under ``checkpoints/
 loads every ``checkpoint.pt`` below ``checkpoints/<name>/`` and, at reset, picks the one
 whose training command range contains (or is nearest to) the commanded speed.
 ``make("policy", checkpoint=PATH)`` runs any checkpoint.
+
+A checkpoint saved while the training wheels (assist wrench or stepping reference) were
+still on is refused unless ``allow_assisted=True``: the harness cannot apply the assist,
+and such a policy is not a walker on its own. Allowed, the controller adds the reference
+(and bounds the residual) exactly as in training, without the assist.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +37,8 @@ class CheckpointError(RuntimeError):
 def load_checkpoint(path: str | Path) -> tuple[ActorCritic, dict]:
     """(policy in eval mode, resolved training config) from a checkpoint.pt; clear errors
     for a missing, unreadable or foreign file. ``config["reference_scale"]`` is the weight of
-    the stepping reference the policy was trained with at that checkpoint (0 when faded out)."""
+    the stepping reference the policy was trained with at that checkpoint (0 when faded out),
+    ``config["assist_scale"]`` that of the assist wrench."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} not found (train one: python -m controllers.eco_policy.train ...)")
@@ -45,11 +52,22 @@ def load_checkpoint(path: str | Path) -> tuple[ActorCritic, dict]:
     env, algo = cfg["env"], cfg["algo"]
     policy = ActorCritic(env["obs_frames"] * spec.OBS_FRAME, env["critic_frames"] * spec.CRITIC_FRAME, spec.ACTIONS,
                          tuple(algo["actor_hidden"]), tuple(algo["critic_hidden"]), algo["init_std"])
-    missing, unexpected = policy.load_state_dict(blob["policy"], strict=False)
+    expected = {"obs": policy.obs_norm.mean.shape[-1], "actions": spec.ACTIONS}
+    found = {k: tuple(v.shape) for k, v in blob["policy"].items() if k in ("obs_norm.mean", "log_std")}
+    if found.get("obs_norm.mean", (expected["obs"],))[-1] != expected["obs"] or \
+            found.get("log_std", (expected["actions"],))[-1] != expected["actions"]:
+        raise CheckpointError(f"checkpoint {path} does not fit this robot: it maps {found.get('obs_norm.mean')} "
+                              f"observations to {found.get('log_std')} actions, the robot needs {expected['obs']} "
+                              f"({env['obs_frames']} frames x {spec.OBS_FRAME}) -> {expected['actions']}")
+    try:
+        missing, unexpected = policy.load_state_dict(blob["policy"], strict=False)
+    except RuntimeError as exc:  # shapes that do not match the config
+        raise CheckpointError(f"checkpoint {path} does not match its config: {str(exc).splitlines()[-1].strip()}") from None
     if unexpected or any(k.startswith(("actor.", "obs_norm.")) for k in missing):
         raise CheckpointError(f"checkpoint {path} does not match its config (missing {missing}, unexpected {unexpected})")
     policy.eval()
-    return policy, {**cfg, "reference_scale": float(blob.get("reference_scale", 0.0))}
+    return policy, {**cfg, "reference_scale": float(blob.get("reference_scale", 0.0)),
+                    "assist_scale": float(blob.get("assist_scale", 0.0))}
 
 
 def roll_pitch(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -67,12 +85,18 @@ class PolicyController:
     kd = None
     control_period_s = 0.01
 
-    def __init__(self, name: str = "policy", checkpoint: str | Path | None = None, checkpoints: list | None = None):
+    def __init__(self, name: str = "policy", checkpoint: str | Path | None = None, checkpoints: list | None = None,
+                 allow_assisted: bool = False):
         self.name = name
         paths = [Path(checkpoint)] if checkpoint is not None else list(checkpoints or [])
         if not paths:
             raise CheckpointError(f"no checkpoint given for controller {name!r}")
         self.candidates = [load_checkpoint(p) + (p,) for p in paths]
+        for _, cfg, path in self.candidates:
+            if not allow_assisted and (cfg["assist_scale"] > 0 or cfg["reference_scale"] > 0):
+                raise CheckpointError(
+                    f"checkpoint {path} was saved with training wheels still on (assist {cfg['assist_scale']:g}, "
+                    f"reference {cfg['reference_scale']:g}); pass allow_assisted=True to run it anyway")
         self.policy, self.cfg, self.path = self.candidates[0]
         self._history = None
 
@@ -106,17 +130,21 @@ class PolicyController:
             self._history[-1] = f
         with torch.no_grad():
             action = self.policy.action_mean(torch.from_numpy(self._history.reshape(1, -1)))[0].numpy().astype(float)
-        limit = self.cfg["env"]["action_clip"]
-        self.action = np.clip(action, -limit, limit)
-        target = NOMINAL_LEG_Q + spec.ACTION_SCALE * self.action
-        if self.cfg["reference_scale"] > 0:  # a checkpoint taken before the reference was faded out
-            phase = ((obs.t_s - self.t0) / spec.GAIT_CYCLE_S) % 1.0
-            target = target + self.cfg["reference_scale"] * spec.stepping_reference(
-                np.array(phase), tuple(self.cfg["env"]["stepping_amplitude"]))
-        return target
+        env = self.cfg["env"]
+        self.action = np.clip(action, -env["action_clip"], env["action_clip"])
+        phase = ((obs.t_s - self.t0) / spec.GAIT_CYCLE_S) % 1.0
+        return spec.joint_targets(self.action[None], np.array([phase]), self.cfg["reference_scale"],
+                                  tuple(env["stepping_amplitude"]), env.get("residual_margin_rad", math.inf))[0]
+
+    def fingerprint(self) -> list[str]:
+        """Hashes of the checkpoint files this controller may run (for trial identities)."""
+        import hashlib
+
+        return [hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16] for _, _, p in self.candidates]
 
     def diagnostics(self) -> dict:
-        return {"checkpoint": str(self.path), "reference_scale": self.cfg["reference_scale"]}
+        return {"checkpoint": str(self.path), "reference_scale": self.cfg["reference_scale"],
+                "assist_scale": self.cfg["assist_scale"]}
 
 
 def checkpoints_for(name: str) -> list[Path]:
@@ -124,13 +152,13 @@ def checkpoints_for(name: str) -> list[Path]:
 
 
 def factory(name: str):
-    def make(checkpoint: str | None = None) -> PolicyController:
+    def make(checkpoint: str | None = None, allow_assisted: bool = False) -> PolicyController:
         paths = [Path(checkpoint)] if checkpoint else checkpoints_for(name)
         if not paths:
             raise CheckpointError(
                 f"no checkpoint for controller {name!r} under {CHECKPOINT_DIR / name}; train one with "
                 f"python -m controllers.eco_policy.train --algo {name if name in ('ppo', 'eco') else 'eco'} ...")
-        return PolicyController(name, checkpoints=paths)
+        return PolicyController(name, checkpoints=paths, allow_assisted=allow_assisted)
 
     return make
 
@@ -143,7 +171,8 @@ def register_all() -> None:
     names = {"ppo", "eco"} | found
     for name in sorted(names):
         registry.register(name, factory(name), overwrite=True)
-    registry.register("policy", lambda checkpoint=None: PolicyController("policy", checkpoint=checkpoint), overwrite=True)
+    registry.register("policy", lambda checkpoint=None, allow_assisted=False: PolicyController(
+        "policy", checkpoint=checkpoint, allow_assisted=allow_assisted), overwrite=True)
 
 
 class _DeployedPolicy(torch.nn.Module):

@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from sim.robot import LEG_JOINT_KINDS
+from controllers.eco_policy.curriculum import bound_residual
+from sim.robot import LEG_JOINT_KINDS, NOMINAL_LEG_Q
 
 OBS_FRAME = 40
 CRITIC_FRAME = 55
@@ -108,6 +109,30 @@ def stance_mask(phase: np.ndarray, double_support: float = 0.1) -> np.ndarray:
     return np.stack([(s < 0) | both, (s >= 0) | both], axis=-1)
 
 
+REFERENCE_JOINTS = tuple(LEG_JOINT_KINDS.index(k) for k in ("hip_pitch", "knee_pitch", "ankle_pitch"))
+"""Indices (per leg) of the joints the stepping reference drives, in the order of its amplitude."""
+_PER_LEG = len(LEG_JOINT_KINDS)
+
+
+def reference_amplitude(amplitude=(0.3, -0.6, 0.3)) -> np.ndarray:
+    """(10,) full-swing offset of each leg joint (0 for joints the reference does not drive)."""
+    out = np.zeros(ACTIONS)
+    for j, amp in zip(REFERENCE_JOINTS, amplitude):
+        out[j] = out[_PER_LEG + j] = amp
+    return out
+
+
+def joint_targets(actions: np.ndarray, phase: np.ndarray, reference_weight: float, amplitude,
+                  residual_margin_rad: float) -> np.ndarray:
+    """PD targets (N, 10) from actions (N, 10): nominal + s * reference(phase) + residual, with
+    the residual 0.25 * action bounded while the reference is on (training and deployment)."""
+    residual = ACTION_SCALE * np.asarray(actions)
+    if reference_weight <= 0:
+        return NOMINAL_LEG_Q + residual
+    residual = bound_residual(residual, reference_weight, reference_amplitude(amplitude), residual_margin_rad)
+    return NOMINAL_LEG_Q + reference_weight * stepping_reference(phase, amplitude) + residual
+
+
 def stepping_reference(phase: np.ndarray, amplitude=(0.3, -0.6, 0.3)) -> np.ndarray:
     """(..., 10) clock-driven stepping offsets: the swing leg bends hip pitch, knee, ankle
     by ``amplitude`` * |sin| during its swing half (left swings while sin < 0)."""
@@ -115,7 +140,7 @@ def stepping_reference(phase: np.ndarray, amplitude=(0.3, -0.6, 0.3)) -> np.ndar
     ref = np.zeros(np.shape(phase) + (ACTIONS,))
     swing_r = np.clip(s, 0.0, None)
     swing_l = np.clip(-s, 0.0, None)
-    for j, amp in zip((2, 3, 4), amplitude):  # hip pitch, knee, ankle
+    for j, amp in zip(REFERENCE_JOINTS, amplitude):
         ref[..., j] = amp * swing_r
-        ref[..., 5 + j] = amp * swing_l
+        ref[..., _PER_LEG + j] = amp * swing_l
     return ref

@@ -14,6 +14,7 @@ iterations and at the end.
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import dataclasses
 import json
@@ -28,10 +29,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from controllers.eco_policy import curriculum as C
 from controllers.eco_policy import spec
 from controllers.eco_policy.algorithms import ALGORITHMS, AlgoConfig, Batch, ConstrainedPPO, gae
 from controllers.eco_policy.env import BruceVecEnv, EnvConfig, ObsNoise, Perturbations, Randomization
 from controllers.eco_policy.networks import ActorCritic
+from controllers.eco_policy.policy import CheckpointError, load_checkpoint
 from sim.harness import FallCriteria
 
 
@@ -43,12 +46,40 @@ class TrainConfig:
     steps_per_env: int = 24
     seed: int = 0
     save_every: int = 25
-    reference_fade: tuple = (200, 500)
-    """Stepping reference at full weight until iteration ``reference_fade[0]``, then
-    linearly faded to zero at iteration ``reference_fade[1]`` (off after it). (0, 0): never on.
-    Absolute iterations, so that a resumed run with a new --iterations fades the same way."""
+    curriculum: C.Curriculum = field(default_factory=C.Curriculum)
+    """Training wheels: the performance-gated fade of the assist and the stepping reference."""
+    reference_fade: tuple = (0, 0)
+    """Only without the curriculum: stepping reference at full weight until iteration
+    ``reference_fade[0]``, then linearly faded to zero at iteration ``reference_fade[1]``.
+    (0, 0): never on. Absolute iterations, so that a resumed run fades the same way."""
     mirror_samples: int = 4096
     """States sampled from each batch to estimate the mirror cost for the constraint."""
+    init_from: str = ""
+    """Checkpoint whose actor and observation normalizer the run starts from ("" = from scratch);
+    the action std restarts at algo.init_std, the critic(s) are new."""
+    critic_warmup_iterations: int = 0
+    """First iterations in which only the value function learns (actor, std and multipliers hold)."""
+    bc_weight: float = 0.0
+    """Behaviour-cloning term bc_weight * ||mu(s) - mu_start(s)||^2 towards the starting actor ..."""
+    bc_until_iteration: int = 0
+    """... faded linearly to zero at this iteration."""
+    freeze_obs_norm: bool = False
+    """Keep the observation normalizer as it is (a started actor keeps seeing the inputs it knows)."""
+    energy_limit_schedule: tuple = ()
+    """(start_w, end_w, from_iteration, to_iteration): the energy threshold moves linearly from
+    start to end between the two iterations; () = algo.energy_limit_w throughout."""
+
+    def energy_limit_w(self, iteration: int) -> float:
+        if not self.energy_limit_schedule:
+            return self.algo.energy_limit_w
+        start_w, end_w, first, last = self.energy_limit_schedule
+        frac = min(max((iteration - first) / max(last - first, 1e-9), 0.0), 1.0)
+        return start_w + frac * (end_w - start_w)
+
+    def bc_weight_at(self, iteration: int) -> float:
+        if self.bc_weight <= 0 or iteration >= self.bc_until_iteration:
+            return 0.0
+        return self.bc_weight * (1.0 - iteration / max(self.bc_until_iteration, 1))
 
     def reference_scale(self, iteration: int) -> float:
         full, zero = self.reference_fade
@@ -72,8 +103,11 @@ def config_from_dict(d: dict) -> TrainConfig:
     env["perturbations"] = Perturbations(**env["perturbations"])
     env["noise"] = ObsNoise(**env["noise"])
     env["fall"] = FallCriteria(**env["fall"])
-    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in ("env", "algo")}
-    return TrainConfig(env=EnvConfig(**env), algo=AlgoConfig(**tuples(d["algo"])), **rest)
+    env["assist"] = C.Assist(**env.get("assist", {}))
+    # runs written before the curriculum existed trained without it
+    curriculum = C.Curriculum(**d["curriculum"]) if "curriculum" in d else C.Curriculum(enabled=False)
+    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in ("env", "algo", "curriculum")}
+    return TrainConfig(env=EnvConfig(**env), algo=AlgoConfig(**tuples(d["algo"])), curriculum=curriculum, **rest)
 
 
 def _save_atomic(obj, path: Path) -> None:
@@ -93,7 +127,8 @@ class Trainer:
 
     CSV_FIELDS = ("iteration", "env_steps", "wall_s", "steps_per_s", "reward_per_step", "episode_reward",
                   "episode_length_s", "energy_cost_w", "mirror_cost", "lambda_energy", "lambda_mirror",
-                  "reference_scale", "fall_rate", "approx_kl", "clip_fraction", "explained_variance", "entropy",
+                  "energy_limit_w", "bc_weight", "actor_frozen", "curriculum_weight", "assist_scale", "reference_scale", "gate_open", "speed_ratio",
+                  "time_between_falls_s", "fall_rate", "approx_kl", "clip_fraction", "explained_variance", "entropy",
                   "learning_rate", "loss_value", "action_std")
 
     def __init__(self, cfg: TrainConfig, out: Path, resume: bool = False):
@@ -105,9 +140,16 @@ class Trainer:
         self.policy = make_policy(cfg, self.env.num_obs, self.env.num_critic_obs)
         self.learner = ConstrainedPPO(self.policy, cfg.algo, spec.mirror_obs, spec.mirror_action)
         self.iteration, self.env_steps, self.wall_s = 0, 0, 0.0
+        self.weight = cfg.curriculum.start_weight if cfg.curriculum.enabled else None
+        """The curriculum weight w the next iteration trains with (None: no curriculum)."""
+        self.trained_scales = self.scales()
+        """(assist, reference) scales of the last iteration trained (recorded in checkpoints)."""
         n = self.env.num_envs
         self.ep_return, self.ep_length = np.zeros(n), np.zeros(n, dtype=np.int64)
         self.obs, self.critic_obs = self.env.reset()
+        self.bc_reference = None
+        if cfg.init_from:
+            self.bc_reference = self._start_from(Path(cfg.init_from), fresh=not resume)
         if resume:
             self._load_resume(self.out / "resume.pt")
         (self.out / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=1))
@@ -119,6 +161,25 @@ class Trainer:
         except Exception:  # tensorboard is optional
             pass
 
+    def _start_from(self, path: Path, fresh: bool):
+        """Load the starting actor (fresh run) and return a frozen copy of it for the BC term."""
+        start, start_cfg = load_checkpoint(path)
+        if start.obs_norm.mean.shape != self.policy.obs_norm.mean.shape:
+            raise CheckpointError(f"--init-from {path}: its policy reads {start.obs_norm.mean.shape[0]} observations "
+                                  f"({start_cfg['env']['obs_frames']} frames), this run {self.env.num_obs} "
+                                  f"({self.cfg.env.obs_frames} frames); use --obs-frames {start_cfg['env']['obs_frames']}")
+        if tuple(start_cfg["algo"]["actor_hidden"]) != tuple(self.cfg.algo.actor_hidden):
+            raise CheckpointError(f"--init-from {path}: actor layers {start_cfg['algo']['actor_hidden']} differ from "
+                                  f"this run's {list(self.cfg.algo.actor_hidden)}; use --actor-hidden "
+                                  + " ".join(map(str, start_cfg["algo"]["actor_hidden"])))
+        if fresh:
+            self.policy.actor.load_state_dict(start.actor.state_dict())
+            self.policy.obs_norm.load_state_dict(start.obs_norm.state_dict())
+        reference = copy.deepcopy(start).eval()
+        for p in reference.parameters():
+            p.requires_grad_(False)
+        return reference.action_mean
+
     # ------------------------------------------------------------------ one iteration
     def collect(self):
         cfg, env, pol = self.cfg, self.env, self.policy
@@ -129,11 +190,13 @@ class Trainer:
         logp_buf, val_buf, rew_buf, cost_buf, done_buf = (torch.zeros(t_steps, n) for _ in range(5))
         cval_buf = torch.zeros(t_steps, n)
         finished_len, finished_ret, falls, terms_sum = [], [], 0, {}
+        vx_sum = command_vx_sum = 0.0
         for t in range(t_steps):
             obs_t = torch.from_numpy(self.obs)
             cobs_t = torch.from_numpy(self.critic_obs)
             with torch.no_grad():
-                pol.obs_norm.update(obs_t)
+                if not cfg.freeze_obs_norm:
+                    pol.obs_norm.update(obs_t)
                 pol.critic_norm.update(cobs_t)
                 dist = pol.distribution(obs_t)
                 actions = dist.mean + dist.stddev * torch.randn(dist.mean.shape, generator=self.generator)
@@ -146,9 +209,10 @@ class Trainer:
             self.ep_return += reward.numpy()
             self.ep_length += 1
             done = fallen | timed_out
-            for i in np.flatnonzero(done):
-                finished_len.append(self.ep_length[i] * cfg.env.policy_dt_s)
-                finished_ret.append(self.ep_return[i])
+            finished_len.extend(self.ep_length[done] * cfg.env.policy_dt_s)
+            finished_ret.extend(self.ep_return[done])
+            vx_sum += info["vx_mps"]
+            command_vx_sum += info["command_vx_mps"]
             self.ep_return[done], self.ep_length[done] = 0.0, 0
             falls += int(fallen.sum())
             # time-out bootstrapping: the episode did not end, the clock did
@@ -174,7 +238,11 @@ class Trainer:
         stats = dict(energy_cost_w=float(cost_buf.mean()), reward_per_step=float(rew_buf.mean()),
                      fall_rate=falls / (t_steps * n), episode_length_s=float(np.mean(finished_len)) if finished_len else math.nan,
                      episode_reward=float(np.mean(finished_ret)) if finished_ret else math.nan)
-        return batch, stats, terms_sum
+        dt = cfg.env.policy_dt_s
+        gate = C.GateStats(robot_time_s=t_steps * n * dt, falls=falls, run_time_s=(self.iteration + 1) * t_steps * dt,
+                           contact_number=terms_sum.get("foot_contact_number", math.nan),
+                           speed_ratio=vx_sum / command_vx_sum if command_vx_sum > 0 else math.inf)
+        return batch, stats, terms_sum, gate
 
     def mirror_cost(self, obs: torch.Tensor) -> float:
         k = min(self.cfg.mirror_samples, obs.shape[0])
@@ -184,19 +252,37 @@ class Trainer:
             mirrored = spec.mirror_action(self.policy.action_mean(spec.mirror_obs(obs[i])))
             return float(((mean - mirrored) ** 2).sum(-1).mean())
 
+    def scales(self) -> tuple[float, float]:
+        """(assist, reference) scales for the next iteration."""
+        if self.weight is None:
+            return 0.0, self.cfg.reference_scale(self.iteration)
+        return C.assist_scale(self.weight), C.reference_scale(self.weight)
+
     def step(self) -> dict:
         start = time.perf_counter()
-        self.env.reference_scale = self.cfg.reference_scale(self.iteration)
-        batch, stats, terms = self.collect()
+        self.trained_scales = self.env.assist_scale, self.env.reference_scale = self.scales()
+        weight = self.weight
+        batch, stats, terms, gate = self.collect()
+        gate_open = C.gate_open(gate, self.cfg.curriculum)
+        if self.weight is not None:
+            self.weight = C.next_weight(self.weight, gate, self.cfg.curriculum)
         mirror = self.mirror_cost(batch.obs)
-        learn = self.learner.update(batch, stats["energy_cost_w"], mirror, generator=self.generator)
+        self.learner.energy_limit_w = self.cfg.energy_limit_w(self.iteration)
+        frozen = self.iteration < self.cfg.critic_warmup_iterations
+        bc_weight = self.cfg.bc_weight_at(self.iteration)
+        learn = self.learner.update(batch, stats["energy_cost_w"], mirror, generator=self.generator, actor_frozen=frozen,
+                                    bc_reference=self.bc_reference, bc_weight=bc_weight)
         elapsed = time.perf_counter() - start
         steps = self.cfg.steps_per_env * self.env.num_envs
         self.iteration += 1
         self.env_steps += steps
         self.wall_s += elapsed
         row = dict(iteration=self.iteration, env_steps=self.env_steps, wall_s=self.wall_s, steps_per_s=steps / elapsed,
-                   mirror_cost=mirror, reference_scale=self.env.reference_scale,
+                   mirror_cost=mirror, energy_limit_w=self.learner.energy_limit_w, bc_weight=bc_weight,
+                   actor_frozen=float(frozen), curriculum_weight=math.nan if weight is None else weight,
+                   assist_scale=self.env.assist_scale, reference_scale=self.env.reference_scale,
+                   gate_open=float(gate_open), speed_ratio=gate.speed_ratio,
+                   time_between_falls_s=gate.time_between_falls_s,
                    action_std=float(self.policy.log_std.detach().exp().mean()), **stats,
                    **{k: v for k, v in learn.items() if k != "crpo_target"})
         self._log(row, terms)
@@ -234,16 +320,27 @@ class Trainer:
     def save(self) -> None:
         cfg_dict = config_to_dict(self.cfg)
         actor_only = {k: v for k, v in self.policy.state_dict().items() if k.startswith(("actor.", "log_std", "obs_norm."))}
+        assist, reference = self.trained_scales
         _save_atomic({"format": "bruce-eco-policy-v1", "config": cfg_dict, "policy": actor_only,
-                      "reference_scale": self.cfg.reference_scale(self.iteration),
+                      "assist_scale": assist, "reference_scale": reference,
                       "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s},
                      self.out / "checkpoint.pt")
         _save_atomic({"policy": self.policy.state_dict(), "learner": self.learner.state_dict(),
                       "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
+                      "curriculum_weight": self.weight, "trained_scales": self.trained_scales,
                       "env": self.env.get_state(), "obs": self.obs, "critic_obs": self.critic_obs,
                       "ep_return": self.ep_return, "ep_length": self.ep_length,
                       "torch_rng": torch.get_rng_state(), "generator": self.generator.get_state()},
                      self.out / "resume.pt")
+
+    def record_phase(self, changes: dict) -> None:
+        """Append a phase change (settings changed at --resume) to phases.json."""
+        path = self.out / "phases.json"
+        phases = json.loads(path.read_text()) if path.exists() else []
+        phases.append({"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s, **changes})
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(phases, indent=1))
+        os.replace(tmp, path)
 
     def _load_resume(self, path: Path) -> None:
         if not path.exists():
@@ -252,6 +349,9 @@ class Trainer:
         self.policy.load_state_dict(state["policy"])
         self.learner.load_state_dict(state["learner"])
         self.iteration, self.env_steps, self.wall_s = state["iteration"], state["env_steps"], state["wall_s"]
+        if self.weight is not None:
+            self.weight = state.get("curriculum_weight", self.weight)
+        self.trained_scales = tuple(state.get("trained_scales", self.trained_scales))
         self.env.set_state(state["env"])
         self.obs, self.critic_obs = state["obs"], state["critic_obs"]
         self.ep_return, self.ep_length = state["ep_return"], state["ep_length"]
@@ -271,7 +371,8 @@ class Trainer:
             while self.iteration < self.cfg.iterations:
                 row = self.step()
                 bar.update()
-                bar.set_postfix(len_s=f"{row['episode_length_s']:.1f}", rew=f"{row['reward_per_step']:.3f}",
+                bar.set_postfix(w=f"{row['curriculum_weight']:.2f}", len_s=f"{row['episode_length_s']:.1f}",
+                                vx=f"{row['speed_ratio']:.2f}", rew=f"{row['reward_per_step']:.3f}",
                                 power=f"{row['energy_cost_w']:.2f}W", lam=f"{row['lambda_energy']:.3f}",
                                 sps=f"{row['steps_per_s']:.0f}")
                 if self.iteration % self.cfg.save_every == 0:
@@ -289,37 +390,75 @@ def energy_threshold_j_for(speed_mps: float) -> float:
     return 60.0 + (speed_mps - 0.10) * 200.0
 
 
+DEFAULT_SPEED_RANGE = (0.05, 0.35)
+
+
+def robust_env(env: EnvConfig, robust: bool) -> EnvConfig:
+    """The paper's domain randomization, observation noise and training pushes on (or all off)."""
+    if robust:
+        return dataclasses.replace(env, randomization=Randomization(), perturbations=Perturbations(), noise=ObsNoise())
+    return dataclasses.replace(env, randomization=Randomization.off(), perturbations=Perturbations.off(),
+                               noise=ObsNoise.off())
+
+
 def build_config(args) -> TrainConfig:
-    lo, hi = (args.speed, args.speed) if args.speed_range is None else args.speed_range
+    lo, hi = (args.speed, args.speed) if args.speed is not None else (args.speed_range or DEFAULT_SPEED_RANGE)
     threshold_j = args.energy_threshold if args.energy_threshold is not None else energy_threshold_j_for(0.5 * (lo + hi))
     episode_s = 24.0
     overrides = (("energy", -args.energy_coef),) if args.algo == "ppo" and args.energy_coef else ()
-    env = EnvConfig(
-        num_envs=args.num_envs, physics_dt_s=args.physics_dt, command_vx_mps=(lo, hi), reward_set=args.reward_set,
-        reward_scales_override=overrides, episode_length_s=episode_s,
-        randomization=Randomization() if not args.no_randomization else Randomization.off(),
-        perturbations=Perturbations() if not args.no_pushes else Perturbations.off(),
-        noise=ObsNoise() if not args.no_noise else ObsNoise.off(), nthread=args.threads, obs_frames=args.obs_frames,
-    )
+    env = robust_env(EnvConfig(
+        num_envs=args.num_envs, physics_dt_s=args.physics_dt, command_vx_mps=(lo, hi), command_vy_mps=args.vy_range,
+        command_yaw_radps=args.yaw_rate_range, reward_set=args.reward_set, reward_scales_override=overrides,
+        episode_length_s=episode_s, nthread=args.threads, obs_frames=args.obs_frames,
+        residual_margin_rad=args.residual_margin,
+        assist=C.Assist(args.assist_kp, args.assist_kd, args.assist_velocity_gain),
+    ), args.robust)
     algo = AlgoConfig(algo=args.algo, energy_limit_w=threshold_j / episode_s, learning_rate=args.learning_rate,
                       init_std=args.init_std, lambda_lr=args.lambda_lr, actor_hidden=tuple(args.actor_hidden),
                       critic_hidden=tuple(args.critic_hidden), cost_critic=args.cost_critic)
+    start_weight = args.start_weight if args.start_weight is not None else (0.0 if args.init_from else
+                                                                           C.Curriculum.start_weight)
+    curriculum = C.Curriculum(enabled=not args.no_curriculum, start_weight=start_weight, step=args.fade_step,
+                              min_time_between_falls_s=args.gate_fall_s, min_contact_number=args.gate_contact,
+                              min_speed_ratio=args.gate_speed_ratio)
+    schedule = ()
+    if args.energy_schedule is not None:
+        start_j, end_j, first, last = args.energy_schedule
+        schedule = (start_j / episode_s, end_j / episode_s, int(first), int(last))
     return TrainConfig(env=env, algo=algo, iterations=args.iterations, steps_per_env=args.steps_per_env, seed=args.seed,
-                       save_every=args.save_every, reference_fade=tuple(args.reference_fade))
+                       save_every=args.save_every, reference_fade=tuple(args.reference_fade), curriculum=curriculum,
+                       init_from=str(Path(args.init_from).resolve()) if args.init_from else "",
+                       critic_warmup_iterations=args.critic_warmup, bc_weight=args.bc_weight,
+                       bc_until_iteration=args.bc_until, freeze_obs_norm=bool(args.init_from),
+                       energy_limit_schedule=schedule)
 
 
-def _pair(text: str) -> tuple[float, float]:
-    parts = [float(x) for x in text.split(",")]
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"expected two comma-separated numbers, got {text!r}")
-    return tuple(parts)
+def _numbers(count: int):
+    def parse(text: str) -> tuple:
+        try:
+            parts = tuple(float(x) for x in text.split(","))
+        except ValueError:
+            parts = ()
+        if len(parts) != count or not all(math.isfinite(v) for v in parts):
+            raise argparse.ArgumentTypeError(f"expected {count} comma-separated finite numbers, got {text!r}")
+        return parts
+    return parse
+
+
+_pair = _numbers(2)
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.train", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.train", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--algo", choices=ALGORITHMS, default="eco")
-    p.add_argument("--speed", type=float, default=0.1, help="commanded forward speed [m/s]")
-    p.add_argument("--speed-range", type=_pair, default=None, help="lo,hi: command-conditioned policy over this range")
+    p.add_argument("--speed", type=float, default=None, help="one commanded forward speed [m/s] instead of a range")
+    p.add_argument("--speed-range", type=_pair, default=None,
+                   help=f"lo,hi [m/s]: vx sampled per episode, one command-conditioned policy (default "
+                        f"{DEFAULT_SPEED_RANGE[0]},{DEFAULT_SPEED_RANGE[1]}: above 0.1 m/s standing still earns much "
+                        f"less tracking reward than walking); with --resume: a new range from here on")
+    p.add_argument("--vy-range", type=_pair, default=(0.0, 0.0), help="lo,hi [m/s]: lateral command range")
+    p.add_argument("--yaw-rate-range", type=_pair, default=(0.0, 0.0), help="lo,hi [rad/s]: turning command range")
     p.add_argument("--energy-threshold", type=float, default=None,
                    help="energy budget b1 in J per 24 s episode (default 60/70/80 J at 0.10/0.15/0.20 m/s); "
                         "the constraint is on the mean power: b1 / 24 s (60 J = 2.5 W)")
@@ -337,11 +476,37 @@ def main(argv=None) -> int:
     p.add_argument("--cost-critic", action="store_true", help="learn a cost value function instead of Monte Carlo")
     p.add_argument("--reward-set", default="paper", choices=("paper", "authors"))
     p.add_argument("--obs-frames", type=int, default=15, help="stacked policy frames (paper: 15)")
-    p.add_argument("--reference-fade", type=_pair, default=(200, 500),
-                   help="stepping reference at full weight until iteration A, faded to zero at iteration B (0,0: off)")
-    p.add_argument("--no-randomization", action="store_true")
-    p.add_argument("--no-pushes", action="store_true")
-    p.add_argument("--no-noise", action="store_true")
+    p.add_argument("--no-curriculum", action="store_true",
+                   help="no training wheels: no assist, reference only by --reference-fade")
+    p.add_argument("--start-weight", type=float, default=None,
+                   help=f"curriculum weight w at the start: assist = clip(w-1,0,1), reference = clip(w,0,1) "
+                        f"(default {C.Curriculum.start_weight:g}, 0 with --init-from)")
+    p.add_argument("--fade-step", type=float, default=C.Curriculum.step, help="decrease of w per iteration that passes the gate")
+    p.add_argument("--gate-fall-s", type=float, default=C.Curriculum.min_time_between_falls_s, help="gate: minimum mean time between falls [s]")
+    p.add_argument("--gate-contact", type=float, default=C.Curriculum.min_contact_number, help="gate: minimum foot-contact-number term")
+    p.add_argument("--gate-speed-ratio", type=float, default=C.Curriculum.min_speed_ratio,
+                   help="gate: minimum mean forward speed / mean commanded speed")
+    p.add_argument("--assist-kp", type=float, default=C.Assist.kp_nm_per_rad, help="assist torque stiffness [Nm/rad] at full assist")
+    p.add_argument("--assist-kd", type=float, default=C.Assist.kd_nms_per_rad, help="assist torque damping [Nms/rad] at full assist")
+    p.add_argument("--assist-velocity-gain", type=float, default=C.Assist.velocity_gain_per_s,
+                   help="assist force mass * gain * (commanded - base velocity) [1/s] at full assist (0: off)")
+    p.add_argument("--residual-margin", type=float, default=EnvConfig.residual_margin_rad,
+                   help="residual bound margin [rad] on the reference's joints while the reference is on")
+    p.add_argument("--reference-fade", type=_pair, default=(0, 0),
+                   help="with --no-curriculum: reference at full weight until iteration A, faded to zero at B (0,0: off)")
+    p.add_argument("--init-from", default=None,
+                   help="start the actor (and its observation normalizer, then frozen) from this checkpoint.pt")
+    p.add_argument("--critic-warmup", type=int, default=0,
+                   help="with --init-from: first iterations in which only the critic learns")
+    p.add_argument("--bc-weight", type=float, default=0.0,
+                   help="with --init-from: weight of ||mu(s) - mu_start(s)||^2, faded to 0 by --bc-until")
+    p.add_argument("--bc-until", type=int, default=0, help="iteration at which the behaviour-cloning term is gone")
+    p.add_argument("--energy-schedule", type=_numbers(4), default=None,
+                   help="START_J,END_J,FROM,TO: the energy threshold (J per 24 s) moves linearly from START_J at "
+                        "iteration FROM to END_J at iteration TO (overrides --energy-threshold)")
+    p.add_argument("--robust", action="store_true",
+                   help="the paper's domain randomization, observation noise and training pushes (the final phase; "
+                        "with --resume: switched on from here on)")
     p.add_argument("--save-every", type=int, default=25)
     p.add_argument("--out", default=None, help="run folder (default runs/<algo>-<timestamp>)")
     p.add_argument("--resume", default=None, help="continue the run in this folder")
@@ -356,20 +521,33 @@ def main(argv=None) -> int:
             print(f"error: {out}/config.json not found: --resume needs a run folder written by train", file=sys.stderr)
             return 2
         cfg = config_from_dict(json.loads((out / "config.json").read_text()))
-        cfg = dataclasses.replace(cfg, iterations=args.iterations, env=dataclasses.replace(cfg.env, nthread=args.threads))
+        env = dataclasses.replace(cfg.env, nthread=args.threads)
+        changes = {}
+        if args.robust and not cfg.env.randomization.needs_model_copies:
+            env, changes["robust"] = robust_env(env, True), True
+        if args.speed_range is not None and tuple(args.speed_range) != tuple(cfg.env.command_vx_mps):
+            env, changes["command_vx_mps"] = dataclasses.replace(env, command_vx_mps=tuple(args.speed_range)), args.speed_range
+        cfg = dataclasses.replace(cfg, iterations=args.iterations, env=env)
         trainer = Trainer(cfg, out, resume=True)
+        if changes:
+            trainer.record_phase(changes)
     else:
         if args.num_envs < 1 or args.iterations < 1 or args.steps_per_env < 1:
             print("error: --num-envs, --iterations and --steps-per-env must be at least 1", file=sys.stderr)
             return 2
-        if not 0.0 <= args.speed <= 1.0:
-            print(f"error: --speed {args.speed} m/s is outside 0..1 m/s", file=sys.stderr)
+        speeds = (args.speed,) if args.speed is not None else (args.speed_range or DEFAULT_SPEED_RANGE)
+        if not all(math.isfinite(v) and 0.0 <= v <= 1.0 for v in speeds) or speeds[0] > speeds[-1]:
+            print(f"error: commanded speed {speeds} m/s must be finite, within 0..1 m/s and lo <= hi", file=sys.stderr)
             return 2
         out = Path(args.out or f"runs/{args.algo}-{time.strftime('%Y%m%d-%H%M%S')}")
         if not out.parent.exists():
             print(f"error: --out {out}: parent folder {out.parent} does not exist; create it first", file=sys.stderr)
             return 2
-        trainer = Trainer(build_config(args), out)
+        try:
+            trainer = Trainer(build_config(args), out)
+        except CheckpointError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     trainer.train(progress=not args.no_progress)
     print(f"saved {out}/checkpoint.pt after {trainer.iteration} iterations, {trainer.env_steps} env steps, "
           f"{trainer.wall_s / 60:.1f} min")

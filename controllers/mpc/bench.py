@@ -20,11 +20,13 @@ import numpy as np
 from controllers.mpc.controller import MpcController
 from sim.harness import EpisodeConfig, VelocityCommand, run_episode
 
+DEFAULT_SOLVERS = "osqp,proxqp"
+
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(prog="python -m controllers.mpc.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=3.0)
-    p.add_argument("--solvers", default="osqp,proxqp", help="whole-body QP solvers, comma-separated")
+    p.add_argument("--solvers", default=DEFAULT_SOLVERS, help="whole-body QP solvers, comma-separated")
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore")
     factors = {}

@@ -45,7 +45,7 @@ class WbcConfig:
     friction: float = 0.5
     max_normal_force_n: float = 150.0
     solver: str = "osqp"
-    """Any qpsolvers solver; "osqp" (default) and "proxqp" are installed with the project."""
+    """Any qpsolvers solver; "osqp" (default) and "proxqp" (proxsuite) are dependencies of the project."""
     eps: float = 1e-6
     """Solver tolerance. OSQP (first-order, then polished to the active set) often stalls short
     of 1e-8 on this problem; 1e-6 converges in a few hundred iterations."""

@@ -1,0 +1,118 @@
+"""The "training wheels" curriculum that lets PPO and ECO learn to walk from scratch on a CPU.
+
+One weight ``w`` runs from ``start_weight`` (2) down to 0:
+
+- ``assist_scale(w) = clip(w - 1, 0, 1)`` scales the assist wrench on the base (a
+  restoring torque against tilt, optionally a force towards the commanded velocity), so
+  that early episodes do not end in a fall within a second: with the paper's PD gains BRUCE
+  cannot stand passively (ankle stiffness 2 x 1.5 Nm/rad << m g h ~ 20 Nm/rad);
+- ``reference_scale(w) = clip(w, 0, 1)`` scales the clock-driven stepping reference added to
+  the joint targets, with the policy's residual on the joints it drives bounded to
+  +-(margin + (1 - s) |amplitude|) while it is on, so that the policy cannot cancel the
+  stepping (the standing trap of the earlier runs).
+
+``w`` drops by ``step`` after each iteration whose statistics pass the gate (robots survive,
+step in time with the clock and move forward); otherwise it holds. The mean time between
+falls is the iteration's simulated robot-time over its falls, and it is trusted only once
+every robot could have lived that long (the run has simulated at least that much time):
+before then, "no fall yet" says nothing, and the gate stays shut.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Curriculum:
+    """Performance-gated fade of the assist torque (w: 2 -> 1), then the reference (1 -> 0)."""
+
+    enabled: bool = True
+    """Off: no assist, and the reference follows TrainConfig.reference_fade."""
+    start_weight: float = 2.0
+    """Initial w: 2 = full assist and full reference, 1 = reference only, 0 = neither."""
+    step: float = 0.02
+    """Decrease of w after an iteration that passes the gate."""
+    min_time_between_falls_s: float = 8.0
+    """Gate: the iteration's robot-time / its falls (s); trusted once the run has simulated this long."""
+    min_contact_number: float = 0.7
+    """Gate: mean foot_contact_number term (fraction of feet matching the planned stance)."""
+    min_speed_ratio: float = 0.5
+    """Gate: mean forward speed / mean commanded forward speed (walks forward, not in place)."""
+
+
+@dataclass(frozen=True)
+class Assist:
+    """Gains of the assist wrench on the base (world frame), at assist scale 1."""
+
+    kp_nm_per_rad: float = 30.0
+    kd_nms_per_rad: float = 3.0
+    velocity_gain_per_s: float = 4.0
+    """Horizontal force mass * gain * (commanded - actual velocity) (N); 0: off. Without it,
+    assisted robots of two seeds out of three learned to walk backwards or in place."""
+
+
+def assist_scale(weight: float) -> float:
+    return float(np.clip(weight - 1.0, 0.0, 1.0))
+
+
+def reference_scale(weight: float) -> float:
+    return float(np.clip(weight, 0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class GateStats:
+    """What one iteration measured, for the gate."""
+
+    robot_time_s: float
+    """Simulated time summed over the robots in this iteration."""
+    falls: int
+    run_time_s: float
+    """Simulated time per robot since the run started (how old the oldest episode can be)."""
+    contact_number: float
+    speed_ratio: float
+
+    @property
+    def time_between_falls_s(self) -> float:
+        return self.robot_time_s / self.falls if self.falls else math.inf
+
+
+def gate_open(stats: GateStats, cfg: Curriculum) -> bool:
+    return (stats.run_time_s >= cfg.min_time_between_falls_s
+            and stats.time_between_falls_s >= cfg.min_time_between_falls_s
+            and stats.contact_number >= cfg.min_contact_number
+            and stats.speed_ratio >= cfg.min_speed_ratio)
+
+
+def next_weight(weight: float, stats: GateStats, cfg: Curriculum) -> float:
+    return max(0.0, weight - cfg.step) if gate_open(stats, cfg) else weight
+
+
+def assist_wrench(tilt_axis_xy: np.ndarray, ang_vel_world_xy: np.ndarray, vel_error_xy: np.ndarray,
+                  mass_kg: np.ndarray, scale: float, gains: Assist) -> tuple[np.ndarray, np.ndarray]:
+    """(force (N, 3), torque (N, 3)) in the world frame on the base.
+
+    ``tilt_axis_xy`` is (z_body x z_world)_xy, the restoring rotation axis times sin(tilt);
+    the torque is kp * that - kd * angular velocity, the force mass * gain * velocity error."""
+    n = len(tilt_axis_xy)
+    force, torque = np.zeros((n, 3)), np.zeros((n, 3))
+    if scale <= 0:
+        return force, torque
+    torque[:, :2] = scale * (gains.kp_nm_per_rad * tilt_axis_xy - gains.kd_nms_per_rad * ang_vel_world_xy)
+    if gains.velocity_gain_per_s:
+        force[:, :2] = scale * gains.velocity_gain_per_s * np.asarray(mass_kg)[:, None] * vel_error_xy
+    return force, torque
+
+
+def bound_residual(residual_rad: np.ndarray, reference_weight: float, amplitude_rad: np.ndarray,
+                   margin_rad: float) -> np.ndarray:
+    """Clip the policy's residual (..., 10) on the joints the reference drives (amplitude != 0)
+    to +-(margin + (1 - s) |amplitude|) while the reference is on (s > 0); unchanged at s = 0."""
+    if reference_weight <= 0:
+        return residual_rad
+    amp = np.abs(np.asarray(amplitude_rad))
+    bound = np.where(amp > 0, margin_rad + (1.0 - reference_weight) * amp, np.inf)
+    return np.clip(residual_rad, -bound, bound)

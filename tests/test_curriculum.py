@@ -1,0 +1,137 @@
+"""The training-wheels curriculum: assist wrench, bounded residual, gate, resume, refusal."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from controllers.eco_policy import curriculum as C
+from controllers.eco_policy import spec
+from controllers.eco_policy.env import BruceVecEnv, EnvConfig, ObsNoise, Perturbations, Randomization, rpy_to_quat
+from controllers.eco_policy.policy import CheckpointError, PolicyController
+from controllers.eco_policy.train import main as train_main
+from sim.robot import NOMINAL_LEG_Q
+
+QUIET = dict(randomization=Randomization.off(), perturbations=Perturbations.off(), noise=ObsNoise.off(), nthread=1)
+SMALL = ["--num-envs", "32", "--steps-per-env", "8", "--actor-hidden", "16", "--critic-hidden", "16", "--no-progress",
+         "--obs-frames", "3"]
+
+
+def tilted_env(roll_pitch):
+    env = BruceVecEnv(EnvConfig(num_envs=len(roll_pitch), **QUIET))
+    env.reset()
+    rpy = np.zeros((len(roll_pitch), 3))
+    rpy[:, :2] = roll_pitch
+    env.state[:, env.sl_qpos.start + 3 : env.sl_qpos.start + 7] = rpy_to_quat(rpy)
+    return env
+
+
+def test_assist_is_zero_at_zero_weight_and_restoring_for_a_tilted_base():
+    tilt = np.array([[0.2, 0.0], [-0.2, 0.0], [0.0, 0.2], [0.0, -0.2], [0.1, 0.1]])
+    env = tilted_env(tilt)
+    assert C.assist_scale(1.0) == C.assist_scale(0.0) == 0.0
+    env.assist_scale = 0.0
+    force, torque = env.assist()
+    assert not force.any() and not torque.any()
+    env.assist_scale = 1.0
+    force, torque = env.assist()
+    # a roll / pitch by +angle about world x / y is undone by a torque of the opposite sign
+    assert np.all(torque[:, :2] * tilt <= 0) and np.all(np.abs(torque[:, :2]).sum(1) > 0)
+    np.testing.assert_allclose(np.linalg.norm(torque[:4, :2], axis=1), 30.0 * np.sin(0.2), rtol=1e-6)
+    # at rest, commanded forward: the velocity assist pulls forward (heading = world x here)
+    assert np.all(force[:, 0] > 0) and np.allclose(force[:, 1:], 0, atol=1e-9)
+    # and in physics: with the assist on the robot falls far less often under random actions
+    falls = {}
+    for scale in (0.0, 1.0):
+        env = BruceVecEnv(EnvConfig(num_envs=32, **QUIET), seed=1)
+        env.reset()
+        env.assist_scale = scale
+        rng = np.random.default_rng(0)
+        falls[scale] = sum(env.step(rng.normal(0, 0.5, (32, 10)))[4].sum() for _ in range(200))
+    assert falls[1.0] < 0.2 * falls[0.0]
+
+
+def test_velocity_assist_pushes_towards_the_command():
+    force, _ = C.assist_wrench(np.zeros((2, 2)), np.zeros((2, 2)), np.array([[0.2, 0.0], [-0.1, 0.1]]),
+                               np.array([5.0, 5.0]), 0.5, C.Assist(velocity_gain_per_s=2.0))
+    np.testing.assert_allclose(force[:, :2], [[1.0, 0.0], [-0.5, 0.5]])
+
+
+@pytest.mark.parametrize("weight", [1.0, 0.5, 0.01])
+def test_residual_bound_holds_while_the_reference_is_on(weight):
+    amplitude, margin = (0.3, -0.6, 0.3), 0.2
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-18, 18, (500, 10))
+    phase = rng.uniform(0, 1, 500)
+    residual = spec.joint_targets(actions, phase, weight, amplitude, margin) - NOMINAL_LEG_Q \
+        - weight * spec.stepping_reference(phase, amplitude)
+    amp = np.abs(spec.reference_amplitude(amplitude))
+    driven = amp > 0
+    assert driven.sum() == 6
+    bound = margin + (1 - weight) * amp[driven]
+    assert np.all(np.abs(residual[:, driven]) <= bound + 1e-12)
+    assert np.abs(residual[:, driven]).max(axis=0) == pytest.approx(bound, rel=1e-3)  # the bound is reached
+    np.testing.assert_allclose(residual[:, ~driven], spec.ACTION_SCALE * actions[:, ~driven])  # yaw / roll free
+
+
+def test_residual_is_unbounded_once_the_reference_is_off():
+    actions = np.full((1, 10), 10.0)
+    np.testing.assert_allclose(spec.joint_targets(actions, np.zeros(1), 0.0, (0.3, -0.6, 0.3), 0.2),
+                               NOMINAL_LEG_Q + spec.ACTION_SCALE * actions)
+
+
+def test_weight_maps_to_assist_then_reference():
+    assert [C.assist_scale(w) for w in (2.0, 1.5, 1.0, 0.5, 0.0)] == [1.0, 0.5, 0.0, 0.0, 0.0]
+    assert [C.reference_scale(w) for w in (2.0, 1.5, 1.0, 0.5, 0.0)] == [1.0, 1.0, 1.0, 0.5, 0.0]
+
+
+def test_gate_trusts_no_fall_only_after_robots_could_have_lived_that_long_and_checks_every_condition():
+    cfg = C.Curriculum()
+    good = C.GateStats(robot_time_s=245.76, falls=2, run_time_s=30.0, contact_number=0.8, speed_ratio=0.9)
+    assert good.time_between_falls_s == pytest.approx(122.88)
+    assert C.gate_open(good, cfg)
+    assert C.next_weight(1.0, good, cfg) == pytest.approx(0.98)
+    assert C.next_weight(0.01, good, cfg) == 0.0
+    early = C.GateStats(245.76, 0, 0.48, 0.9, 1.0)  # the second iteration: no fall yet says nothing
+    assert math.isinf(early.time_between_falls_s) and not C.gate_open(early, cfg)
+    for bad in (C.GateStats(245.76, 100, 30.0, 0.8, 0.9),  # a fall every 2.5 s
+                C.GateStats(245.76, 2, 30.0, 0.6, 0.9),  # not stepping with the clock
+                C.GateStats(245.76, 2, 30.0, 0.8, 0.1)):  # stepping in place
+        assert not C.gate_open(bad, cfg)
+        assert C.next_weight(1.5, bad, cfg) == 1.5
+
+
+def rows(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+EASY_GATE = ["--gate-fall-s", "0", "--gate-contact", "0", "--gate-speed-ratio=-1e9",
+             "--fade-step", "0.3"]
+
+
+def test_fade_is_logged_and_resumes_exactly(tmp_path):
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert train_main(["--algo", "ppo", "--iterations", "5", "--seed", "3", "--out", str(full), *SMALL, *EASY_GATE]) == 0
+    assert train_main(["--algo", "ppo", "--iterations", "3", "--seed", "3", "--out", str(part), *SMALL, *EASY_GATE]) == 0
+    assert train_main(["--resume", str(part), "--iterations", "5", "--no-progress"]) == 0
+    a, b = rows(full / "progress.csv"), rows(part / "progress.csv")
+    weights = [float(r["curriculum_weight"]) for r in a]
+    assert weights == pytest.approx([2.0, 1.7, 1.4, 1.1, 0.8])
+    assert [float(r["assist_scale"]) for r in a] == pytest.approx([1.0, 0.7, 0.4, 0.1, 0.0])
+    assert [float(r["reference_scale"]) for r in a] == pytest.approx([1.0, 1.0, 1.0, 1.0, 0.8])
+    for key in ("curriculum_weight", "reward_per_step", "energy_cost_w", "action_std"):
+        assert [float(r[key]) for r in a] == pytest.approx([float(r[key]) for r in b], rel=1e-6), key
+
+
+def test_controller_refuses_a_checkpoint_with_training_wheels_on(tmp_path):
+    out = tmp_path / "run"
+    assert train_main(["--algo", "ppo", "--iterations", "1", "--out", str(out), *SMALL]) == 0
+    with pytest.raises(CheckpointError, match="training wheels"):
+        PolicyController("ppo", checkpoint=out / "checkpoint.pt")
+    controller = PolicyController("ppo", checkpoint=out / "checkpoint.pt", allow_assisted=True)
+    assert controller.diagnostics()["assist_scale"] == 1.0 and controller.diagnostics()["reference_scale"] == 1.0
+    no_wheels = tmp_path / "plain"
+    assert train_main(["--algo", "ppo", "--iterations", "1", "--no-curriculum", "--out", str(no_wheels), *SMALL]) == 0
+    PolicyController("ppo", checkpoint=no_wheels / "checkpoint.pt")
