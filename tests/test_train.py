@@ -82,7 +82,7 @@ def test_resume_with_another_reward_set_widens_the_log(tmp_path):
     import json
 
     out = tmp_path / "run"
-    assert train_main(["--algo", "ppo", "--iterations", "2", "--out", str(out), *SMALL]) == 0
+    assert train_main(["--algo", "ppo", "--iterations", "2", "--reward-set", "paper", "--out", str(out), *SMALL]) == 0
     cfg = json.loads((out / "config.json").read_text())
     cfg["env"]["reward_set"] = "authors"
     (out / "config.json").write_text(json.dumps(cfg))

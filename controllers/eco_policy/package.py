@@ -77,7 +77,8 @@ def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_
         f"- algorithm: `{cfg['algo']['algo']}`; seed {cfg['seed']}; command vx {cfg['env']['command_vx_mps']} m/s",
         f"- command: `{command}`",
         f"- iterations {blob['iteration']}, environment steps {blob['env_steps']:,}, "
-        f"training wall-clock {blob['wall_s'] / 3600:.2f} h on this machine (2 CPU cores)",
+        f"training wall-clock {blob['wall_s'] / 3600:.2f} h of the trainer process on this 2-core machine (one core per "
+        "training; the hours below include slow-downs from other work on the machine)",
         f"- training wheels at this checkpoint: assist {blob.get('assist_scale', 0.0):g}, stepping reference "
         f"{blob.get('reference_scale', 0.0):g} ("
         + ("performance-gated fade, see below" if wheels else f"fixed fade {cfg['reference_fade']}")

@@ -474,7 +474,9 @@ def main(argv=None) -> int:
     p.add_argument("--actor-hidden", type=int, nargs="+", default=[256, 128, 64])
     p.add_argument("--critic-hidden", type=int, nargs="+", default=[512, 256, 128])
     p.add_argument("--cost-critic", action="store_true", help="learn a cost value function instead of Monte Carlo")
-    p.add_argument("--reward-set", default="paper", choices=("paper", "authors"))
+    p.add_argument("--reward-set", default="authors", choices=("paper", "authors"),
+                   help="the ECO authors' (Humanoid-Gym style, with low-speed and hard-tracking terms) or the paper's "
+                        "table; with the paper's, assisted robots learned to step in place")
     p.add_argument("--obs-frames", type=int, default=15, help="stacked policy frames (paper: 15)")
     p.add_argument("--no-curriculum", action="store_true",
                    help="no training wheels: no assist, reference only by --reference-fade")
