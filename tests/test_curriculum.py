@@ -135,3 +135,12 @@ def test_controller_refuses_a_checkpoint_with_training_wheels_on(tmp_path):
     no_wheels = tmp_path / "plain"
     assert train_main(["--algo", "ppo", "--iterations", "1", "--no-curriculum", "--out", str(no_wheels), *SMALL]) == 0
     PolicyController("ppo", checkpoint=no_wheels / "checkpoint.pt")
+
+
+def test_eco_multipliers_hold_while_the_training_wheels_are_on(tmp_path):
+    held, free = tmp_path / "held", tmp_path / "free"
+    assert train_main(["--algo", "eco", "--iterations", "2", "--out", str(held), *SMALL]) == 0
+    assert train_main(["--algo", "eco", "--iterations", "2", "--no-curriculum", "--out", str(free), *SMALL]) == 0
+    assert all(float(r["lambda_mirror"]) == 0.0 and float(r["lambda_energy"]) == 0.0 for r in rows(held / "progress.csv"))
+    last = rows(free / "progress.csv")[-1]
+    assert float(last["lambda_energy"]) + float(last["lambda_mirror"]) > 0.0

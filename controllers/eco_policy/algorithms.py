@@ -112,11 +112,13 @@ class ConstrainedPPO:
         self.crpo_target = "reward"
         self.energy_limit_w = config.energy_limit_w
         """The energy threshold in force (W); a trainer may move it between iterations."""
+        self.multipliers_hold = False
+        """True: ECO's multipliers keep their value (a trainer holds them while training wheels are on)."""
 
     # ------------------------------------------------------------ constraint bookkeeping
     def update_multipliers(self, energy_cost_w: float, mirror_cost: float) -> None:
         """Between iterations: ECO's Lagrange multipliers (Adam, projected to >= 0)."""
-        if self.cfg.algo != "eco":
+        if self.cfg.algo != "eco" or self.multipliers_hold:
             return
         violation = torch.tensor([energy_cost_w - self.energy_limit_w, mirror_cost - self.cfg.mirror_limit])
         active = torch.tensor([float(self.cfg.use_energy_constraint), float(self.cfg.use_mirror)])

@@ -48,6 +48,9 @@ class TrainConfig:
     save_every: int = 25
     curriculum: C.Curriculum = field(default_factory=C.Curriculum)
     """Training wheels: the performance-gated fade of the assist and the stepping reference."""
+    multipliers_after_curriculum: bool = True
+    """ECO's Lagrange multipliers hold their initial value until the training wheels are off:
+    with the mirror multiplier growing from the start, ECO stalled at the last of the assist."""
     reference_fade: tuple = (0, 0)
     """Only without the curriculum: stepping reference at full weight until iteration
     ``reference_fade[0]``, then linearly faded to zero at iteration ``reference_fade[1]``.
@@ -127,9 +130,9 @@ class Trainer:
 
     CSV_FIELDS = ("iteration", "env_steps", "wall_s", "steps_per_s", "reward_per_step", "episode_reward",
                   "episode_length_s", "energy_cost_w", "mirror_cost", "lambda_energy", "lambda_mirror",
-                  "energy_limit_w", "bc_weight", "actor_frozen", "curriculum_weight", "assist_scale", "reference_scale", "gate_open", "speed_ratio",
-                  "time_between_falls_s", "fall_rate", "approx_kl", "clip_fraction", "explained_variance", "entropy",
-                  "learning_rate", "loss_value", "action_std")
+                  "energy_limit_w", "bc_weight", "actor_frozen", "curriculum_weight", "assist_scale",
+                  "reference_scale", "gate_open", "speed_ratio", "time_between_falls_s", "fall_rate", "approx_kl",
+                  "clip_fraction", "explained_variance", "entropy", "learning_rate", "loss_value", "action_std")
 
     def __init__(self, cfg: TrainConfig, out: Path, resume: bool = False):
         self.cfg, self.out = cfg, Path(out)
@@ -269,6 +272,8 @@ class Trainer:
         mirror = self.mirror_cost(batch.obs)
         self.learner.energy_limit_w = self.cfg.energy_limit_w(self.iteration)
         frozen = self.iteration < self.cfg.critic_warmup_iterations
+        self.learner.multipliers_hold = (self.cfg.multipliers_after_curriculum and self.weight is not None
+                                         and weight > 0)
         bc_weight = self.cfg.bc_weight_at(self.iteration)
         learn = self.learner.update(batch, stats["energy_cost_w"], mirror, generator=self.generator, actor_frozen=frozen,
                                     bc_reference=self.bc_reference, bc_weight=bc_weight)
