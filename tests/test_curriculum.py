@@ -96,7 +96,7 @@ def test_gate_trusts_no_fall_only_after_robots_could_have_lived_that_long_and_ch
     early = C.GateStats(245.76, 0, 0.48, 0.9, 1.0)  # the second iteration: no fall yet says nothing
     assert math.isinf(early.time_between_falls_s) and not C.gate_open(early, cfg)
     for bad in (C.GateStats(245.76, 100, 30.0, 0.8, 0.9),  # a fall every 2.5 s
-                C.GateStats(245.76, 2, 30.0, 0.6, 0.9),  # not stepping with the clock
+                C.GateStats(245.76, 2, 30.0, 0.5, 0.9),  # not stepping with the clock
                 C.GateStats(245.76, 2, 30.0, 0.8, 0.1)):  # stepping in place
         assert not C.gate_open(bad, cfg)
         assert C.next_weight(1.5, bad, cfg) == 1.5

@@ -38,8 +38,9 @@ class Curriculum:
     """Decrease of w after an iteration that passes the gate."""
     min_time_between_falls_s: float = 8.0
     """Gate: the iteration's robot-time / its falls (s); trusted once the run has simulated this long."""
-    min_contact_number: float = 0.7
-    """Gate: mean foot_contact_number term (fraction of feet matching the planned stance)."""
+    min_contact_number: float = 0.6
+    """Gate: mean foot_contact_number term (fraction of feet matching the planned stance). At
+    0.7 (the probe's value) a walking PPO seed sat at w = 0.04 with the term at 0.58-0.63."""
     min_speed_ratio: float = 0.5
     """Gate: mean forward speed / mean commanded forward speed (walks forward, not in place)."""
 

@@ -423,9 +423,8 @@ def build_config(args) -> TrainConfig:
                       critic_hidden=tuple(args.critic_hidden), cost_critic=args.cost_critic)
     start_weight = args.start_weight if args.start_weight is not None else (0.0 if args.init_from else
                                                                            C.Curriculum.start_weight)
-    curriculum = C.Curriculum(enabled=not args.no_curriculum, start_weight=start_weight, step=args.fade_step,
-                              min_time_between_falls_s=args.gate_fall_s, min_contact_number=args.gate_contact,
-                              min_speed_ratio=args.gate_speed_ratio)
+    curriculum = dataclasses.replace(C.Curriculum(enabled=not args.no_curriculum, start_weight=start_weight),
+                                     **gate_overrides(args))
     schedule = ()
     if args.energy_schedule is not None:
         start_j, end_j, first, last = args.energy_schedule
@@ -436,6 +435,15 @@ def build_config(args) -> TrainConfig:
                        critic_warmup_iterations=args.critic_warmup, bc_weight=args.bc_weight,
                        bc_until_iteration=args.bc_until, freeze_obs_norm=bool(args.init_from),
                        energy_limit_schedule=schedule)
+
+
+GATE_FLAGS = {"fade_step": "step", "gate_fall_s": "min_time_between_falls_s", "gate_contact": "min_contact_number",
+              "gate_speed_ratio": "min_speed_ratio"}
+
+
+def gate_overrides(args) -> dict:
+    """Curriculum fields given on the command line (a fresh run, or a phase change at --resume)."""
+    return {field: getattr(args, flag) for flag, field in GATE_FLAGS.items() if getattr(args, flag) is not None}
 
 
 def _numbers(count: int):
@@ -488,11 +496,16 @@ def main(argv=None) -> int:
     p.add_argument("--start-weight", type=float, default=None,
                    help=f"curriculum weight w at the start: assist = clip(w-1,0,1), reference = clip(w,0,1) "
                         f"(default {C.Curriculum.start_weight:g}, 0 with --init-from)")
-    p.add_argument("--fade-step", type=float, default=C.Curriculum.step, help="decrease of w per iteration that passes the gate")
-    p.add_argument("--gate-fall-s", type=float, default=C.Curriculum.min_time_between_falls_s, help="gate: minimum mean time between falls [s]")
-    p.add_argument("--gate-contact", type=float, default=C.Curriculum.min_contact_number, help="gate: minimum foot-contact-number term")
-    p.add_argument("--gate-speed-ratio", type=float, default=C.Curriculum.min_speed_ratio,
-                   help="gate: minimum mean forward speed / mean commanded speed")
+    c = C.Curriculum
+    p.add_argument("--fade-step", type=float, default=None,
+                   help=f"decrease of w per iteration that passes the gate (default {c.step:g})")
+    p.add_argument("--gate-fall-s", type=float, default=None,
+                   help=f"gate: minimum mean time between falls [s] (default {c.min_time_between_falls_s:g})")
+    p.add_argument("--gate-contact", type=float, default=None,
+                   help=f"gate: minimum foot-contact-number term (default {c.min_contact_number:g})")
+    p.add_argument("--gate-speed-ratio", type=float, default=None,
+                   help=f"gate: minimum mean forward speed / mean commanded speed (default {c.min_speed_ratio:g}); "
+                        "the gate flags also apply at --resume (a recorded phase change)")
     p.add_argument("--assist-kp", type=float, default=C.Assist.kp_nm_per_rad, help="assist torque stiffness [Nm/rad] at full assist")
     p.add_argument("--assist-kd", type=float, default=C.Assist.kd_nms_per_rad, help="assist torque damping [Nms/rad] at full assist")
     p.add_argument("--assist-velocity-gain", type=float, default=C.Assist.velocity_gain_per_s,
@@ -534,7 +547,11 @@ def main(argv=None) -> int:
             env, changes["robust"] = robust_env(env, True), True
         if args.speed_range is not None and tuple(args.speed_range) != tuple(cfg.env.command_vx_mps):
             env, changes["command_vx_mps"] = dataclasses.replace(env, command_vx_mps=tuple(args.speed_range)), args.speed_range
-        cfg = dataclasses.replace(cfg, iterations=args.iterations, env=env)
+        gates = {k: v for k, v in gate_overrides(args).items() if getattr(cfg.curriculum, k) != v}
+        if gates:
+            changes.update(gates)
+        cfg = dataclasses.replace(cfg, iterations=args.iterations, env=env,
+                                  curriculum=dataclasses.replace(cfg.curriculum, **gates))
         trainer = Trainer(cfg, out, resume=True)
         if changes:
             trainer.record_phase(changes)
