@@ -128,7 +128,7 @@ def aggregate(records: list[dict]) -> list[dict]:
     for r in records:
         groups.setdefault((r["controller"], r["speed_cmd_mps"]), []).append(r)
     rows = []
-    for (ctrl, speed), runs in groups.items():
+    for (ctrl, speed), runs in sorted(groups.items()):
         ok = [r for r in runs if not r.get("fell") and not r.get("failed")]
         row = dict(controller=ctrl, speed_cmd_mps=speed, runs=len(runs),
                    falls=sum(bool(r.get("fell")) for r in runs), failures=sum(bool(r.get("failed")) for r in runs))
