@@ -79,7 +79,8 @@ def resolve(name: str, **kwargs) -> Controller:
     except UnknownControllerError as exc:
         raise ControllerError(str(exc)) from None
     except Exception as exc:
-        raise ControllerError(f"controller {name!r} cannot be created: {type(exc).__name__}: {exc}") from None
+        first_line = (str(exc).strip().splitlines() or [""])[0]
+        raise ControllerError(f"controller {name!r} cannot be created: {type(exc).__name__}: {first_line}") from None
     missing = [a for a in ("reset", "act", "control_period_s", "command_mode") if not hasattr(controller, a)]
     if missing:
         raise ControllerError(f"{name!r} made a {type(controller).__name__}, not a controller "
