@@ -205,7 +205,7 @@ def summary_records(stored: dict[str, dict], settings: str, fingerprints: dict) 
 
 
 def write_figures(out: Path, records: list[dict], args) -> list[Path]:
-    from evaluation.figures import power_bars, trace_figures
+    from evaluation.figures import power_bars, speed_tracking, trace_figures
 
     traces = {}
     for ctrl in args.controller_names:
@@ -213,7 +213,9 @@ def write_figures(out: Path, records: list[dict], args) -> list[Path]:
             for folder, name in (("traces", f"{file_stem(ctrl)}_v{speed:.3f}.npz"), ("records", f"{file_stem(ctrl)}_v{speed:.3f}_run0.npz")):
                 if (out / folder / name).exists():
                     traces[(ctrl, speed)] = out / folder / name
-    paths = [power_bars(aggregate(records), out / "power.png")] + trace_figures(traces, args.warmup, out)
+    groups, order = aggregate(records), args.controller_names
+    paths = [speed_tracking(groups, out / "speed_tracking.png", order), power_bars(groups, out / "power.png", order)]
+    paths += trace_figures(traces, args.warmup, out, order)
     with open(out / "report.md", "a") as fh:
         fh.write("## Figures\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in paths))
     return paths

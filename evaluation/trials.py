@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from sim.harness import EpisodeConfig, VelocityCommand, run_episode
 from sim.metrics import metrics_of
+from sim.physics import PhysicsVariation
 from sim.pushes import PushSpec
 
 
@@ -42,17 +43,25 @@ class TrialSpec:
     """:func:`controller_fingerprint` of the controller: its files (checkpoints) and the model."""
     record_path: str | None = None
     """Where to save the per-step record (.npz); None keeps only the summary."""
+    physics: dict = field(default_factory=dict)
+    """Changed physics: the non-nominal fields of a :class:`sim.physics.PhysicsVariation`."""
+
+    def _identity(self) -> dict:
+        out = {k: v for k, v in asdict(self).items() if k != "record_path"}
+        if not self.physics:  # nominal trials keep the identity they had before physics could change
+            del out["physics"]
+        return out
 
     @property
     def key(self) -> str:
         """Identity of the trial: a digest of everything that changes its result."""
-        return digest({k: v for k, v in asdict(self).items() if k != "record_path"})
+        return digest(self._identity())
 
     @property
     def settings_key(self) -> str:
         """Identity of the request's settings shared by all its trials (not controller, speed or run)."""
-        own = ("controller", "speed_cmd_mps", "run", "seed", "controller_kwargs", "fingerprint", "record_path")
-        return digest({**{k: v for k, v in asdict(self).items() if k not in own}, "seed_of_run0": self.seed - self.run})
+        own = ("controller", "speed_cmd_mps", "run", "seed", "controller_kwargs", "fingerprint")
+        return digest({**{k: v for k, v in self._identity().items() if k not in own}, "seed_of_run0": self.seed - self.run})
 
 
 def digest(payload) -> str:
@@ -86,8 +95,11 @@ def controller_fingerprint(name: str, controller=None, **kwargs) -> str:
 
 
 def episode_config(spec: TrialSpec) -> EpisodeConfig:
+    physics = PhysicsVariation(**spec.physics)
     return EpisodeConfig(
         duration_s=spec.duration_s,
+        timestep_s=physics.timestep_s or EpisodeConfig.timestep_s,
+        physics=physics,
         command=VelocityCommand.constant(spec.speed_cmd_mps, spec.vy_cmd_mps, spec.yaw_rate_cmd_radps),
         pushes=spec.pushes,
         init_joint_noise_rad=spec.init_joint_noise_rad,
@@ -118,6 +130,8 @@ def run_trial(spec: TrialSpec) -> dict:
         "error": result.error,
         **metrics,
         "push_start_s": list(result.push_start_s),
+        "physics": dict(spec.physics),
+        "total_mass_kg": result.total_mass_kg,
         "diagnostics": result.diagnostics,
     }
 

@@ -8,6 +8,7 @@ they are identical for every controller; each controller is called at its own pe
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import os
@@ -15,13 +16,16 @@ import tempfile
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import mujoco
 import numpy as np
 
 from sim.controller import Controller, Observation, Privileged
+from sim.physics import PhysicsVariation, apply_variation
 from sim.pushes import PushApplier, PushSpec, foot_in_contact
 from sim.robot import RobotIndex, load_model, reset_to_nominal, set_leg_actuation
+from sim.rotations import cos_tilt
 
 
 @dataclass(frozen=True)
@@ -78,6 +82,9 @@ class EpisodeConfig:
     init_joint_noise_rad: float = 0.0
     """Uniform +- noise on the initial leg joint angles (varies repeated runs)."""
     seed: int = 0
+    physics: PhysicsVariation = field(default_factory=PhysicsVariation)
+    """Changed physics of the simulated robot and world (robustness tests); nominal by default.
+    Its timestep_s, when set, must equal timestep_s."""
 
     def __post_init__(self):
         if not self.duration_s > 0:
@@ -86,6 +93,16 @@ class EpisodeConfig:
             raise ValueError(f"timestep_s must be positive, got {self.timestep_s}")
         if self.action_delay_s < 0:
             raise ValueError(f"action_delay_s must be >= 0, got {self.action_delay_s}")
+        if self.physics.timestep_s is not None and abs(self.physics.timestep_s - self.timestep_s) > 1e-15:
+            raise ValueError(f"physics.timestep_s {self.physics.timestep_s} differs from timestep_s {self.timestep_s}")
+
+    @property
+    def observation_noise(self) -> SensorNoise | None:
+        """sensor_noise, or the physics variation's scaled training noise when that is set."""
+        k = self.physics.sensor_noise_scale
+        if self.sensor_noise is not None or not k:
+            return self.sensor_noise
+        return SensorNoise(q_rad=0.03 * k, qd_radps=0.6 * k, gyro_radps=0.06 * k, quat=0.018 * k)
 
 
 @dataclass
@@ -200,15 +217,10 @@ def fall_flags(base_height_m, cos_tilt, floor_contacts, criteria: FallCriteria):
     return low, tilted, touching
 
 
-def cos_tilt(quat_wxyz: np.ndarray) -> np.ndarray:
-    """Cosine of the angle between the body z axis and world z, (..., 4) -> (...)."""
-    q = np.asarray(quat_wxyz)
-    return 1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2)
-
-
 def detect_fall(data: mujoco.MjData, index: RobotIndex, criteria: FallCriteria) -> str | None:
     """Why the robot counts as fallen now, or None."""
-    flags = fall_flags(data.qpos[2], cos_tilt(data.qpos[3:7]), data.sensordata[index.sens_floor_contact], criteria)
+    flags = fall_flags(data.qpos[index.base_pos][2], cos_tilt(data.qpos[index.base_quat]),
+                       data.sensordata[index.sens_floor_contact], criteria)
     for flag, reason in zip(flags, ("base too low", "tilt too large", "non-foot body touched the floor")):
         if flag:
             return reason
@@ -220,8 +232,8 @@ def _observe(sim: Simulation, rng, noise: SensorNoise | None, last_cmd, command)
     sens = d.sensordata
     q = d.qpos[idx.leg_qpos].copy()
     qd = d.qvel[idx.leg_dof].copy()
-    quat = d.qpos[3:7].copy()
-    gyro = d.qvel[3:6].copy()
+    quat = d.qpos[idx.base_quat].copy()
+    gyro = d.qvel[idx.base_angvel].copy()
     if noise is not None:
         q += rng.normal(0.0, noise.q_rad, q.shape) if noise.q_rad else 0.0
         qd += rng.normal(0.0, noise.qd_radps, qd.shape) if noise.qd_radps else 0.0
@@ -230,8 +242,8 @@ def _observe(sim: Simulation, rng, noise: SensorNoise | None, last_cmd, command)
             quat += rng.normal(0.0, noise.quat, 4)
             quat /= np.linalg.norm(quat)
     privileged = Privileged(
-        base_pos_m=d.qpos[0:3].copy(),
-        base_linvel_mps=d.qvel[0:3].copy(),
+        base_pos_m=d.qpos[idx.base_pos].copy(),
+        base_linvel_mps=d.qvel[idx.base_linvel].copy(),
         foot_contact=sens[idx.sens_touch] > 1.0,
         qpos=d.qpos.copy(),
         qvel=d.qvel.copy(),
@@ -241,12 +253,14 @@ def _observe(sim: Simulation, rng, noise: SensorNoise | None, last_cmd, command)
 
 
 def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation | None = None, *,
-                start: Snapshot | None = None, snapshot_on_push: bool = False) -> EpisodeResult:
+                start: Snapshot | None = None, snapshot_on_push: bool = False,
+                on_step: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None) -> EpisodeResult:
     """Run one episode from the nominal standing pose and record every physics step.
 
     ``snapshot_on_push``: stop when the first push is about to start and return the
     :class:`Snapshot` in ``result.snapshot``. ``start``: continue from such a snapshot
-    (``controller`` is then ignored; a copy of the snapshot's controller runs)."""
+    (``controller`` is then ignored; a copy of the snapshot's controller runs).
+    ``on_step(model, data)``: called after every physics step (e.g. to stream a live view)."""
     sim = sim or Simulation(config.timestep_s)
     if abs(sim.model.opt.timestep - config.timestep_s) > 1e-15:
         raise ValueError("simulation timestep differs from config.timestep_s")
@@ -254,15 +268,21 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
     if start is not None:
         controller = copy.deepcopy(start.controller)
     sim.configure(controller)
+    physics = config.physics
+    if not physics.is_nominal:
+        apply_variation(sim.model, physics, sim.index)
     sim.reset(rng, config.init_joint_noise_rad)
     m, d, idx = sim.model, sim.data, sim.index
     dt = config.timestep_s
+    noise = config.observation_noise
 
     n_total = int(round(config.duration_s / dt))
     ctrl_every = max(1, int(round(controller.control_period_s / dt)))
-    delay_steps = int(round(config.action_delay_s / dt))
+    delay_steps = int(round((config.action_delay_s + physics.action_latency_s) / dt))
+    sensor_lag_steps = int(round(physics.sensor_latency_s / dt))
+    observed: deque = deque(maxlen=sensor_lag_steps + 1)  # observations of the last steps, oldest first
     fall_every = max(1, int(round(config.fall_check_period_s / dt)))
-    pushes = [PushApplier(p, idx.base_body) for p in config.pushes]
+    pushes = [PushApplier(p, idx) for p in config.pushes]
 
     t_rec = np.empty(n_total)
     qpos_rec = np.empty((n_total, m.nq))
@@ -278,7 +298,7 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
     fell, fall_reason, fall_time, error = False, None, None, None
     first = 0
     if start is None:
-        controller.reset(_observe(sim, rng, config.sensor_noise, last_cmd, command))
+        controller.reset(_observe(sim, rng, noise, last_cmd, command))
     else:
         mujoco.mj_setState(m, d, start.mj_state, SNAPSHOT_SPEC)  # no mj_forward: it would move the warm-start
         first, last_cmd, command = start.step, start.last_cmd.copy(), start.command.copy()
@@ -295,9 +315,14 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
 
     n = first
     for i in range(first, n_total):
+        if sensor_lag_steps:
+            observed.append(_observe(sim, rng, noise, last_cmd, command))
         if i % ctrl_every == 0 and not (start is not None and i == first):
             command = config.command.at(d.time)
-            obs = _observe(sim, rng, config.sensor_noise, last_cmd, command)
+            if sensor_lag_steps:  # the state of sensor_lag_steps ago (the oldest kept), with today's command
+                obs = dataclasses.replace(observed[0], t_s=d.time, last_command=last_cmd.copy(), command=command)
+            else:
+                obs = _observe(sim, rng, noise, last_cmd, command)
             try:
                 out = np.asarray(controller.act(obs), dtype=float)
             except Exception as exc:  # a controller bug ends the episode, recorded, never a crash
@@ -313,18 +338,24 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
                 d.ctrl[idx.leg_act] = out
         while pending and pending[0][0] <= i:
             d.ctrl[idx.leg_act] = pending.popleft()[1]
+        if physics.has_wind:
+            d.xfrc_applied[idx.base_body] = 0.0  # pushes below set theirs; the wind adds to it
         if pushes:
             contact = foot_in_contact(d.sensordata[idx.sens_touch])
             for p in pushes:
                 p.step(m, d, contact, on_fire=take_snapshot if snapshot_on_push and not snapshot else None)
             if snapshot:
                 break
+        if physics.has_wind:
+            d.xfrc_applied[idx.base_body, :3] += physics.external_force_n(d.time)
         t_rec[i] = d.time
         qpos_rec[i] = d.qpos
         qvel_rec[i] = d.qvel
         cmd_rec[i] = command
         mujoco.mj_step(m, d)
         sens_rec[i] = d.sensordata  # computed from the pre-step state: pairs with qpos_rec[i]
+        if on_step is not None:
+            on_step(m, d)
         n = i + 1
         if n % fall_every == 0:
             if not np.isfinite(d.qacc).all():

@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from sim.rotations import yaw
+
 GRAVITY_MPS2 = 9.81
 
 
@@ -20,8 +22,7 @@ def steady_window(t_s: np.ndarray, warmup_s: float) -> np.ndarray:
 
 def yaw_from_quat(quat_wxyz: np.ndarray) -> np.ndarray:
     """Heading angle (rad) of each (w, x, y, z) quaternion, (n, 4) -> (n,)."""
-    w, x, y, z = np.moveaxis(np.asarray(quat_wxyz), -1, 0)
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return yaw(quat_wxyz)
 
 
 def heading_velocity(linvel_world: np.ndarray, yaw: np.ndarray) -> np.ndarray:

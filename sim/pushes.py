@@ -8,6 +8,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from sim.robot import RobotIndex
+from sim.rotations import yaw
+
 TRIGGERS = ("time", "liftoff_left", "liftoff_right")
 """liftoff_left: the step at which, after double support, the left foot leaves the floor
 while the right stays; liftoff_right the mirror event. Contacts come from foot touch sensors."""
@@ -52,17 +55,13 @@ def is_liftoff(prev: tuple[bool, bool], now: tuple[bool, bool], side: str) -> bo
     return (not left and right) if side == "left" else (not right and left)
 
 
-def heading_yaw(quat_wxyz: np.ndarray) -> float:
-    w, x, y, z = quat_wxyz
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 class PushApplier:
     """Applies one :class:`PushSpec` during an episode through ``data.xfrc_applied``."""
 
-    def __init__(self, spec: PushSpec, base_body: int):
+    def __init__(self, spec: PushSpec, index: RobotIndex):
         self.spec = spec
-        self.base_body = base_body
+        self.index = index
+        self.base_body = index.base_body
         self.start_s: float | None = None
         self.force_world = np.zeros(3)
         self._prev_contact = (False, False)
@@ -86,14 +85,14 @@ class PushApplier:
             if on_fire is not None:
                 on_fire()
             self.start_s = t
-            angle = heading_yaw(data.qpos[3:7]) + math.radians(spec.direction_deg)
+            angle = float(yaw(data.qpos[self.index.base_quat])) + math.radians(spec.direction_deg)
             self.force_world = spec.force_n * np.array([math.cos(angle), math.sin(angle), 0.0])
         wrench = data.xfrc_applied[self.base_body]
         if t < self.start_s + spec.duration_s - 1e-12:
             # xfrc_applied acts at the body CoM: shift the force to the base-link frame origin.
             # (lever from the current base orientation, not from data.xpos, which lags a step)
             lever = np.zeros(3)
-            mujoco.mju_rotVecQuat(lever, -model.body_ipos[self.base_body], data.qpos[3:7])
+            mujoco.mju_rotVecQuat(lever, -model.body_ipos[self.base_body], data.qpos[self.index.base_quat])
             wrench[:3] = self.force_world
             wrench[3:] = np.cross(lever, self.force_world)
         else:

@@ -81,6 +81,10 @@ class RobotIndex:
     sens_foot_vel: slice  # (12,) world linear velocities of the 4 foot points
     sens_floor_contact: slice  # (9,) contact counts floor vs non-foot links
     sens_self_contact: slice  # (1,) contact count right leg vs left leg
+    base_pos: slice  # qpos of the base's free joint: world position (3,)
+    base_quat: slice  # qpos: orientation, w x y z (4,)
+    base_linvel: slice  # qvel: world linear velocity (3,)
+    base_angvel: slice  # qvel: angular velocity in the base frame (3,)
 
     @staticmethod
     def of(model: mujoco.MjModel) -> "RobotIndex":
@@ -98,6 +102,11 @@ class RobotIndex:
             width = int(sum(model.sensor_dim[sid : sid + count]))
             return slice(adr, adr + width)
 
+        base_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "base_link")
+        free = int(model.body_jntadr[base_body])
+        if model.jnt_type[free] != mujoco.mjtJoint.mjJNT_FREE:
+            raise KeyError("base_link has no free joint")
+        qa, da = int(model.jnt_qposadr[free]), int(model.jnt_dofadr[free])
         foot_geoms = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FOOT_POINTS])
         floor_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         return RobotIndex(
@@ -109,7 +118,11 @@ class RobotIndex:
             foot_geoms=foot_geoms,
             foot_sites=np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in FOOT_POINTS]),
             floor_geom=floor_geom,
-            base_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "base_link"),
+            base_body=base_body,
+            base_pos=slice(qa, qa + 3),
+            base_quat=slice(qa + 3, qa + 7),
+            base_linvel=slice(da, da + 3),
+            base_angvel=slice(da + 3, da + 6),
             sens_quat=sensor_slice("base_quat", 1),
             sens_gyro=sensor_slice("base_gyro", 1),
             sens_acc=sensor_slice("base_acc", 1),
@@ -159,8 +172,8 @@ def nominal_qpos(model: mujoco.MjModel, index: RobotIndex | None = None) -> np.n
     """qpos of the nominal standing pose, base upright at NOMINAL_BASE_HEIGHT_M, x = y = 0."""
     index = index or RobotIndex.of(model)
     qpos = model.qpos0.copy()
-    qpos[0:3] = (0.0, 0.0, NOMINAL_BASE_HEIGHT_M)
-    qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
+    qpos[index.base_pos] = (0.0, 0.0, NOMINAL_BASE_HEIGHT_M)
+    qpos[index.base_quat] = (1.0, 0.0, 0.0, 0.0)
     qpos[index.leg_qpos] = NOMINAL_LEG_Q
     qpos[index.arm_qpos] = NOMINAL_ARM_Q
     return qpos

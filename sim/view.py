@@ -1,15 +1,20 @@
-"""Meshcat view of a harness episode: primitive shapes of the MuJoCo geoms, and the floor.
+"""Watch a controller or any training checkpoint walk BRUCE: live in meshcat, as HTML, or as a video.
 
-    python -m sim.view --controller stand --duration 10 [--speed 0.1] [--record out.html]
+    python -m sim.view --controller mpc --speed 0.15 --duration 10         # live view, streamed as simulated
+    python -m sim.view --checkpoint runs/x --video x.mp4                   # any run folder or checkpoint file
+    python -m sim.view --controller ppo --record ppo.html --no-live        # standalone HTML animation
 
-The episode runs through the same harness as every comparison, then plays back in the
-browser at real-time pace; ``--record`` writes a self-contained HTML animation instead
-of (or besides) the live view.
+The episode runs through the same harness as every comparison. The live view prints its
+URL before simulating and shows the states as they are computed (at real-time pace at most);
+the camera follows the robot over a 200 m tiled floor. ``--video`` renders offscreen with
+MuJoCo's renderer (see :mod:`sim.video`). ``--keep-open`` leaves the live server up after
+the episode until Ctrl-C.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import math
 import sys
 import time
@@ -19,6 +24,27 @@ import mujoco
 import numpy as np
 
 FPS = 50
+FLOOR_SIZE_M = 200
+"""The drawn floor's side; 1 m tiles, so that motion is visible under the following camera."""
+CAMERA_PATH = "/Cameras/default"
+
+
+def _checker_png() -> bytes:
+    """2 x 2 tiles of light and dark grey (one texture repeat = 2 m)."""
+    from PIL import Image
+
+    px = np.full((64, 64, 3), 200, dtype=np.uint8)
+    px[:32, :32] = px[32:, 32:] = 150
+    buf = io.BytesIO()
+    Image.fromarray(px).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def camera_transform(base_xy) -> np.ndarray:
+    """The meshcat camera rig moved with the robot (it keeps the user's orbit around it)."""
+    tf = np.eye(4)
+    tf[:2, 3] = base_xy
+    return tf
 
 
 def _geom_object(model: mujoco.MjModel, g: int):
@@ -51,7 +77,9 @@ def _geom_object(model: mujoco.MjModel, g: int):
     if gtype == mujoco.mjtGeom.mjGEOM_PLANE:
         floor = np.eye(4)
         floor[2, 3] = -0.005
-        return [(mg.Box([4.0, 4.0, 0.01]), floor, mg.MeshLambertMaterial(color=0xB0B0B0))]
+        size = FLOOR_SIZE_M
+        tiles = mg.ImageTexture(mg.PngImage(_checker_png()), wrap=[1000, 1000], repeat=[size // 2, size // 2])
+        return [(mg.Box([size, size, 0.01]), floor, mg.MeshLambertMaterial(map=tiles))]
     return None
 
 
@@ -73,13 +101,16 @@ def build_scene(vis, model: mujoco.MjModel) -> list[str]:
     return body_paths
 
 
-def body_transforms(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, np.ndarray]:
+def body_transforms(model: mujoco.MjModel, data: mujoco.MjData, follow_body: int | None = None) -> dict[str, np.ndarray]:
+    """Every body's pose, and with ``follow_body`` the camera rig over that body."""
     out = {}
     for body in range(1, model.nbody):
         tf = np.eye(4)
         tf[:3, :3] = data.xmat[body].reshape(3, 3)
         tf[:3, 3] = data.xpos[body]
         out[f"robot/{model.body(body).name}"] = tf
+    if follow_body is not None:
+        out[CAMERA_PATH] = camera_transform(data.xpos[follow_body, :2])
     return out
 
 
@@ -91,7 +122,13 @@ def playback_frames(model: mujoco.MjModel, qpos: np.ndarray, t: np.ndarray, fps:
     for i in range(0, len(t), stride):
         data.qpos[:] = qpos[i]
         mujoco.mj_kinematics(model, data)
-        yield float(t[i]), body_transforms(model, data)
+        yield float(t[i]), body_transforms(model, data, follow_body=base_body(model))
+
+
+def base_body(model: mujoco.MjModel) -> int:
+    from sim.robot import RobotIndex
+
+    return RobotIndex.of(model).base_body
 
 
 def record_html(vis, model, qpos, t, path: Path, fps: int = FPS) -> None:
@@ -106,55 +143,131 @@ def record_html(vis, model, qpos, t, path: Path, fps: int = FPS) -> None:
     path.write_text(vis.static_html())
 
 
+def checkpoint_file(path: str) -> Path:
+    """A training run folder (its checkpoint.pt) or a checkpoint file."""
+    p = Path(path)
+    return p / "checkpoint.pt" if p.is_dir() else p
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sim.view", description="Watch a controller walk BRUCE in meshcat.")
-    p.add_argument("--controller", default="stand")
-    p.add_argument("--duration", type=float, default=10.0, help="seconds")
-    p.add_argument("--speed", type=float, default=0.0, help="commanded forward speed [m/s]")
+    from controllers import registry
+
+    p = argparse.ArgumentParser(prog="python -m sim.view", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--controller", default="mpc",
+                   help=f"a controller: {', '.join(registry.available())}, NAME=CHECKPOINT or package.module:Factory")
+    p.add_argument("--checkpoint", default=None,
+                   help="a training run folder or checkpoint file to watch (instead of --controller); a checkpoint "
+                        "saved with training wheels on runs with its stepping reference")
+    p.add_argument("--duration", type=float, default=10.0, help="episode length [s]")
+    p.add_argument("--speed", type=float, default=0.15, help="commanded forward speed [m/s]")
+    p.add_argument("--vy", type=float, default=0.0, help="commanded lateral speed [m/s]")
+    p.add_argument("--yaw-rate", type=float, default=0.0, help="commanded yaw rate [rad/s]")
     p.add_argument("--record", default=None, help="write a standalone HTML animation to this file")
-    p.add_argument("--no-live", action="store_true", help="with --record: do not play back in the live viewer")
+    p.add_argument("--video", default=None, help="render an .mp4 or .gif to this file (offscreen, MuJoCo renderer)")
+    p.add_argument("--video-fps", type=int, default=25, help="frames per second of --video")
+    p.add_argument("--video-size", default="480x360", help="WIDTHxHEIGHT of --video in pixels")
+    p.add_argument("--no-live", action="store_true", help="no live meshcat view (only --record / --video)")
+    p.add_argument("--keep-open", action="store_true", help="keep the live view's server up after the episode (Ctrl-C ends)")
     args = p.parse_args(argv)
 
-    from controllers import registry
     from sim.harness import EpisodeConfig, Simulation, VelocityCommand, run_episode
 
-    try:
-        controller = registry.resolve(args.controller)
-    except registry.ControllerError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if not (args.duration > 0 and math.isfinite(args.duration)) or not math.isfinite(args.speed):
-        print(f"error: --duration must be a positive number of seconds and --speed finite, got "
-              f"{args.duration}, {args.speed}", file=sys.stderr)
-        return 2
-    if args.record and not Path(args.record).resolve().parent.is_dir():
-        print(f"error: --record {args.record}: its folder does not exist; create it first", file=sys.stderr)
+    def fail(message: str) -> int:
+        print(f"error: {message}", file=sys.stderr)
         return 2
 
-    import meshcat
+    name = args.controller
+    try:
+        if args.checkpoint is not None:
+            ckpt = checkpoint_file(args.checkpoint)
+            if not ckpt.exists():
+                return fail(f"--checkpoint {args.checkpoint}: no checkpoint there (a run folder with checkpoint.pt, "
+                            "or a checkpoint file)")
+            name = f"policy:{ckpt}"
+            controller = registry.resolve("policy", checkpoint=ckpt, allow_assisted=True)
+            wheels = controller.diagnostics()
+            if wheels.get("reference_scale", 0) > 0 or wheels.get("assist_scale", 0) > 0:
+                print(f"note: {ckpt} was saved with training wheels on (reference {wheels['reference_scale']:g}, "
+                      f"assist {wheels['assist_scale']:g}): it runs with its reference and without the assist")
+        else:
+            controller = registry.resolve(name)
+    except registry.ControllerError as exc:
+        return fail(str(exc))
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        return fail(f"--duration must be a positive number of seconds, got {args.duration}")
+    if not all(math.isfinite(v) for v in (args.speed, args.vy, args.yaw_rate)) or abs(args.speed) > 1.0:
+        return fail(f"--speed / --vy / --yaw-rate must be finite, |speed| <= 1 m/s; got {args.speed}, {args.vy}, "
+                    f"{args.yaw_rate}")
+    for flag, path, suffixes in (("--record", args.record, (".html",)), ("--video", args.video, (".mp4", ".gif"))):
+        if path and not Path(path).resolve().parent.is_dir():
+            return fail(f"{flag} {path}: its folder does not exist; create it first")
+        if path and Path(path).suffix.lower() not in suffixes:
+            return fail(f"{flag} {path}: the file must end in {' or '.join(suffixes)}")
+    try:
+        width, height = (int(v) for v in args.video_size.lower().split("x"))
+        assert 16 <= width <= 1920 and 16 <= height <= 1080 and args.video_fps >= 1
+    except (ValueError, AssertionError):
+        return fail(f"--video-size must be WIDTHxHEIGHT within 16x16..1920x1080 and --video-fps >= 1, got "
+                    f"{args.video_size}, {args.video_fps}")
 
     sim = Simulation()
-    result = run_episode(controller,
-                         EpisodeConfig(duration_s=args.duration, command=VelocityCommand.constant(args.speed)), sim)
-    status = f"fell at {result.fall_time_s:.2f} s ({result.fall_reason})" if result.fell else "did not fall"
-    print(f"{args.controller}: simulated {result.record.t[-1] + 0.001:.2f} s, {status}")
+    config = EpisodeConfig(duration_s=args.duration, command=VelocityCommand.constant(args.speed, args.vy, args.yaw_rate))
+    live = not args.no_live
+    vis, on_step = None, None
+    if live or args.record:
+        import meshcat
 
-    vis = meshcat.Visualizer()
-    vis.delete()
-    build_scene(vis, sim.model)
-    print(f"meshcat: {vis.url()}", flush=True)
+        vis = meshcat.Visualizer()
+        vis.delete()
+        build_scene(vis, sim.model)
+        if live:
+            print(f"meshcat: {vis.url()}  (open it now: the episode streams as it is simulated)", flush=True)
+            on_step = live_stream(vis, sim.model)
+    print(f"simulating {args.duration:g} s of {name} at {args.speed:g} m/s ...", flush=True)
+    start = time.perf_counter()
+    result = run_episode(controller, config, sim, on_step=on_step)
+    status = f"fell at {result.fall_time_s:.2f} s ({result.fall_reason})" if result.fell else "did not fall"
+    print(f"{name}: simulated {result.record.t[-1] + config.timestep_s:.2f} s in {time.perf_counter() - start:.0f} s, "
+          f"{status}")
     if args.record:
         record_html(vis, sim.model, result.record.qpos, result.record.t, Path(args.record))
         print(f"recorded animation: {args.record}")
-    if not (args.record and args.no_live):
-        start = time.perf_counter()
-        for t_s, tfs in playback_frames(sim.model, result.record.qpos, result.record.t):
-            delay = t_s - (time.perf_counter() - start)
-            if delay > 0:
-                time.sleep(delay)
-            for name, tf in tfs.items():
-                vis[name].set_transform(tf)
+    if args.video:
+        from sim.video import episode_video
+
+        print(f"rendering {args.video} ...", flush=True)
+        episode_video(result, sim.model, Path(args.video), fps=args.video_fps, width=width, height=height)
+        print(f"video: {args.video}")
+    if live and args.keep_open:
+        print("live view kept open; Ctrl-C ends", flush=True)
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
     return 0
+
+
+def live_stream(vis, model: mujoco.MjModel, fps: int = FPS):
+    """An ``on_step`` for the harness: sends the poses at ``fps``, never ahead of real time."""
+    every = max(1, int(round(1.0 / (fps * model.opt.timestep))))
+    follow = base_body(model)
+    clock = {"start": None, "step": 0}
+
+    def on_step(m, d):
+        clock["step"] += 1
+        if clock["step"] % every:
+            return
+        if clock["start"] is None:
+            clock["start"] = time.perf_counter() - d.time
+        ahead = d.time - (time.perf_counter() - clock["start"])
+        if ahead > 0:
+            time.sleep(ahead)
+        for path, tf in body_transforms(m, d, follow_body=follow).items():
+            vis[path].set_transform(tf)
+
+    return on_step
 
 
 if __name__ == "__main__":

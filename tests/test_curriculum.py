@@ -8,7 +8,8 @@ import pytest
 
 from controllers.eco_policy import curriculum as C
 from controllers.eco_policy import spec
-from controllers.eco_policy.env import BruceVecEnv, EnvConfig, ObsNoise, Perturbations, Randomization, rpy_to_quat
+from controllers.eco_policy.env import BruceVecEnv, EnvConfig, ObsNoise, Perturbations, Randomization
+from sim.rotations import quat_from_euler_xyz
 from controllers.eco_policy.policy import CheckpointError, PolicyController
 from controllers.eco_policy.train import main as train_main
 from sim.robot import NOMINAL_LEG_Q
@@ -23,7 +24,7 @@ def tilted_env(roll_pitch):
     env.reset()
     rpy = np.zeros((len(roll_pitch), 3))
     rpy[:, :2] = roll_pitch
-    env.state[:, env.sl_qpos.start + 3 : env.sl_qpos.start + 7] = rpy_to_quat(rpy)
+    env.state[:, env.sl_base_quat] = quat_from_euler_xyz(rpy)
     return env
 
 
@@ -144,3 +145,59 @@ def test_eco_multipliers_hold_while_the_training_wheels_are_on(tmp_path):
     assert all(float(r["lambda_mirror"]) == 0.0 and float(r["lambda_energy"]) == 0.0 for r in rows(held / "progress.csv"))
     last = rows(free / "progress.csv")[-1]
     assert float(last["lambda_energy"]) + float(last["lambda_mirror"]) > 0.0
+
+
+def robust_env(scale):
+    env = BruceVecEnv(EnvConfig(num_envs=6, nthread=1), seed=5)
+    env.robust_scale = scale
+    env.reset()
+    return env
+
+
+def test_robustness_at_scale_zero_is_the_nominal_robot_and_grows_to_the_configured_ranges():
+    nominal = robust_env(0.0)
+    for m in nominal.models:
+        for field in BruceVecEnv._MODEL_FIELDS:
+            np.testing.assert_allclose(getattr(m, field), getattr(nominal.model, field), atol=1e-12, err_msg=field)
+    assert not nominal.euler_bias.any() and not nominal.delay_substeps.any()
+    clean = spec.policy_frame(nominal.commands, nominal.phase(), np.zeros((6, 10)), np.zeros((6, 10)), np.zeros((6, 3)),
+                              np.zeros((6, 10)), np.zeros((6, 2)))
+    obs, _ = nominal._observe(np.arange(6), fill_history=True)
+    np.testing.assert_allclose(obs[:, -spec.OBS_FRAME:], clean, atol=1e-6)  # no noise on the nominal standing robot
+
+    cfg = Randomization()
+    for scale in (0.5, 1.0):
+        env = robust_env(scale)
+        friction = env.friction
+        nominal_f = float(env.model.geom_friction[env.index.floor_geom, 0])
+        lo, hi = nominal_f + scale * (cfg.floor_friction[0] - nominal_f), nominal_f + scale * (cfg.floor_friction[1] - nominal_f)
+        assert np.all((friction >= lo - 1e-12) & (friction <= hi + 1e-12))
+        payload = np.array([m.body_mass[env.base_body] for m in env.models]) - env.model.body_mass[env.base_body]
+        assert np.all(np.abs(payload) <= scale * cfg.payload_kg[1] + 1e-12) and np.abs(payload).max() > 0
+        assert np.abs(env.euler_bias).max() <= scale * ObsNoise().euler_bias_rad
+
+
+def test_robustness_ramp_gate():
+    cfg = C.RobustRamp(step=0.1, min_time_between_falls_s=10.0, min_speed_ratio=0.7)
+    good = C.GateStats(245.76, 20, 1e3, 0.5, 0.9)
+    assert C.next_robust_scale(0.3, good, cfg) == pytest.approx(0.4)
+    assert C.next_robust_scale(0.95, good, cfg) == 1.0
+    for bad in (C.GateStats(245.76, 30, 1e3, 0.5, 0.9), C.GateStats(245.76, 0, 1e3, 0.5, 0.5)):
+        assert C.next_robust_scale(0.3, bad, cfg) == 0.3
+    falling = C.GateStats(245.76, 100, 1e3, 0.5, 0.9)  # a fall every 2.5 s: back off
+    assert C.next_robust_scale(0.3, falling, cfg) == pytest.approx(0.2)
+    assert C.next_robust_scale(0.05, falling, cfg) == 0.0
+
+
+def test_robustness_ramp_waits_for_the_wheels_is_logged_and_resumes_exactly(tmp_path):
+    easy = [*EASY_GATE, "--robust", "--robust-step", "0.25", "--robust-gate-fall-s", "0", "--robust-gate-speed-ratio=-1e9"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    args = ["--algo", "ppo", "--seed", "2", "--start-weight", "0.3", *SMALL, *easy]
+    assert train_main([*args, "--iterations", "5", "--out", str(full)]) == 0
+    assert train_main([*args, "--iterations", "3", "--out", str(part)]) == 0
+    assert train_main(["--resume", str(part), "--iterations", "5", "--no-progress"]) == 0
+    a, b = rows(full / "progress.csv"), rows(part / "progress.csv")
+    assert [float(r["curriculum_weight"]) for r in a] == pytest.approx([0.3, 0.0, 0.0, 0.0, 0.0])
+    for key in ("robust_scale", "reward_per_step", "energy_cost_w"):
+        assert [float(r[key]) for r in a] == pytest.approx([float(r[key]) for r in b], rel=1e-6), key
+    assert [float(r["robust_scale"]) for r in a] == pytest.approx([0.0, 0.0, 0.25, 0.5, 0.75])

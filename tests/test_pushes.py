@@ -27,7 +27,7 @@ def test_push_changes_momentum_by_force_times_duration(direction_deg):
     data.qpos[3:7] = [math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)]
     mujoco.mj_forward(model, data)
     spec = PushSpec(force_n=20.0, direction_deg=direction_deg, duration_s=0.1, at_s=0.05)
-    push = PushApplier(spec, idx.base_body)
+    push = PushApplier(spec, idx)
     p0 = linear_momentum(model, data)
     for _ in range(300):
         push.step(model, data, (False, False))

@@ -105,7 +105,9 @@ def test_resume_can_start_the_robust_phase_and_records_it(tmp_path):
     assert cfg["env"]["randomization"]["payload_kg"] == [-0.5, 0.5] and cfg["env"]["command_vx_mps"] == [0.1, 0.2]
     phases = json.loads((out / "phases.json").read_text())
     assert phases == [{"iteration": 1, "env_steps": 512, "wall_s": phases[0]["wall_s"], "robust": True,
-                       "command_vx_mps": [0.1, 0.2]}]
+                       "robust_ramp": cfg["robust_ramp"], "command_vx_mps": [0.1, 0.2]}]
+    assert cfg["robust_ramp"]["start_scale"] == 0.0  # ramped, not all at once
+    assert float(rows(out / "progress.csv")[1]["robust_scale"]) == 0.0
     assert [r["iteration"] for r in rows(out / "progress.csv")] == ["1", "2"]
 
 
@@ -143,3 +145,17 @@ def test_critic_warmup_keeps_the_actor(tmp_path):
     begin = torch.load(start / "checkpoint.pt", weights_only=False)["policy"]
     end = torch.load(out / "checkpoint.pt", weights_only=False)["policy"]
     assert all(torch.equal(begin[k], end[k]) for k in begin if k.startswith("actor."))
+
+
+def test_resume_can_start_an_energy_phase_and_records_it(tmp_path):
+    import json
+
+    ppo, eco = tmp_path / "ppo", tmp_path / "eco"
+    for algo, out in (("ppo", ppo), ("eco", eco)):
+        assert train_main(["--algo", algo, "--iterations", "1", "--no-curriculum", "--out", str(out), *SMALL]) == 0
+    assert train_main(["--resume", str(ppo), "--iterations", "2", "--energy-coef", "0.02", "--no-progress"]) == 0
+    assert dict(map(tuple, json.loads((ppo / "config.json").read_text())["env"]["reward_scales_override"]))["energy"] == -0.02
+    assert json.loads((ppo / "phases.json").read_text())[0]["energy_coef"] == 0.02
+    assert train_main(["--resume", str(eco), "--iterations", "4", "--energy-schedule", "240,48,1,3", "--no-progress"]) == 0
+    assert [float(r["energy_limit_w"]) for r in rows(eco / "progress.csv")][1:] == pytest.approx([10.0, 6.0, 2.0])
+    assert json.loads((eco / "phases.json").read_text())[0]["energy_limit_schedule"] == [10.0, 2.0, 1, 3]

@@ -40,3 +40,37 @@ def test_body_transforms_follow_kinematics():
     mujoco.mj_kinematics(model, data)
     tfs = body_transforms(model, data)
     assert np.allclose(tfs["robot/base_link"][:3, 3], data.qpos[:3])
+
+
+def test_camera_follows_the_base():
+    model = load_model()
+    data = mujoco.MjData(model)
+    data.qpos[:] = nominal_qpos(model)
+    data.qpos[0] = 3.0
+    mujoco.mj_kinematics(model, data)
+    from sim.view import CAMERA_PATH, base_body
+
+    tfs = body_transforms(model, data, follow_body=base_body(model))
+    assert tfs[CAMERA_PATH][0, 3] == pytest.approx(3.0)
+
+
+def test_a_video_of_any_training_run_renders_the_robot(tmp_path, capsys):
+    from PIL import Image
+
+    from controllers.eco_policy.train import main as train_main
+    from sim.view import main as view_main
+
+    run = tmp_path / "run"
+    assert train_main(["--algo", "ppo", "--iterations", "1", "--num-envs", "16", "--steps-per-env", "4",
+                       "--actor-hidden", "16", "--critic-hidden", "16", "--obs-frames", "3", "--no-progress",
+                       "--out", str(run)]) == 0
+    gif = tmp_path / "x.gif"
+    assert view_main(["--checkpoint", str(run), "--duration", "0.4", "--no-live", "--video", str(gif),
+                      "--video-fps", "10", "--video-size", "160x120"]) == 0
+    assert "training wheels on" in capsys.readouterr().out
+    frames = Image.open(gif)
+    assert frames.n_frames == 4
+    pixels = np.asarray(frames.convert("RGB"), dtype=float)
+    assert pixels.shape == (120, 160, 3) and pixels.std() > 10  # not blank: floor tiles, robot, sky
+    assert view_main(["--checkpoint", str(tmp_path / "nothing"), "--no-live"]) == 2
+    assert view_main(["--controller", "stand", "--no-live", "--video", str(tmp_path / "x.avi")]) == 2

@@ -117,3 +117,35 @@ def bound_residual(residual_rad: np.ndarray, reference_weight: float, amplitude_
     amp = np.abs(np.asarray(amplitude_rad))
     bound = np.where(amp > 0, margin_rad + (1.0 - reference_weight) * amp, np.inf)
     return np.clip(residual_rad, -bound, bound)
+
+
+@dataclass(frozen=True)
+class RobustRamp:
+    """Performance-gated ramp of the robustness phase: the domain randomization ranges (about the
+    nominal model), observation noise and push magnitudes are applied at a scale r that grows
+    from ``start_scale`` to 1 by ``step`` after each iteration that passes the gate, once the
+    training wheels are off. Switched on all at once (r = 1), the paper's randomization took the
+    committed walkers' training episodes from 24 s to 1.4-5 s."""
+
+    start_scale: float = 0.0
+    """r when the robustness phase begins (1 = everything at once)."""
+    step: float = 0.01
+    """Increase of r after an iteration that passes the gate."""
+    min_time_between_falls_s: float = 10.0
+    """Gate: the iteration's robot-time / its falls (s)."""
+    min_speed_ratio: float = 0.7
+    """Gate: mean forward speed / mean commanded forward speed."""
+    backoff_below_s: float = 5.0
+    """r drops by ``step`` after an iteration whose time between falls is below this (s): at a
+    fixed r = 0.85, ECO's episodes went from 9.7 s to 1.5 s in 120 iterations."""
+    hold_multipliers: bool = True
+    """ECO's Lagrange multipliers hold while r < 1 (as while the training wheels are on)."""
+
+
+def next_robust_scale(scale: float, stats: GateStats, cfg: RobustRamp) -> float:
+    passed = stats.time_between_falls_s >= cfg.min_time_between_falls_s and stats.speed_ratio >= cfg.min_speed_ratio
+    if passed:
+        return min(1.0, scale + cfg.step)
+    if stats.time_between_falls_s < cfg.backoff_below_s:
+        return max(0.0, scale - cfg.step)
+    return scale

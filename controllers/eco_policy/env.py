@@ -12,6 +12,7 @@ Time-outs (24 s) are reported separately from falls so the learner can bootstrap
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass, field
 
 import mujoco
@@ -21,7 +22,8 @@ from mujoco import rollout
 from controllers.eco_policy import rewards as R
 from controllers.eco_policy import spec
 from controllers.eco_policy.curriculum import Assist, assist_wrench
-from sim.harness import FallCriteria, cos_tilt, fall_flags
+from sim.harness import FallCriteria, fall_flags
+from sim.rotations import cos_tilt, euler_xyz, quat_from_euler_xyz, rotate, rotate_inverse
 from sim.robot import (
     KD_LEG, KP_LEG, LEG_JOINT_KINDS, NOMINAL_ARM_Q, NOMINAL_LEG_Q, RobotIndex, load_model, nominal_qpos,
     set_leg_actuation,
@@ -144,33 +146,21 @@ class EnvConfig:
         return scales
 
 
-def quat_to_rpy(q: np.ndarray) -> np.ndarray:
-    """(N, 4) w-x-y-z -> (N, 3) roll, pitch, yaw."""
-    w, x, y, z = q.T
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.stack([roll, pitch, yaw], axis=1)
+def ramped(bounds: tuple, nominal, scale: float) -> tuple:
+    """The range (lo, hi) shrunk towards the nominal value: scale 1 = (lo, hi), 0 = nominal."""
+    lo, hi = bounds
+    return nominal + scale * (np.asarray(lo) - nominal), nominal + scale * (np.asarray(hi) - nominal)
 
 
-def rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate world vectors (N, 3) into the body frames of quaternions (N, 4)."""
-    w, u = q[:, :1], -q[:, 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+def scaled_noise(noise: ObsNoise, scale: float) -> ObsNoise:
+    return noise if scale == 1.0 else ObsNoise(*(scale * v for v in dataclasses.astuple(noise)))
 
 
-def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate body-frame vectors (N, 3) into the world by quaternions (N, 4)."""
-    return rotate_inverse(q * np.array([1.0, -1.0, -1.0, -1.0]), v)
-
-
-def rpy_to_quat(rpy: np.ndarray) -> np.ndarray:
-    cr, sr = np.cos(rpy[:, 0] / 2), np.sin(rpy[:, 0] / 2)
-    cp, sp = np.cos(rpy[:, 1] / 2), np.sin(rpy[:, 1] / 2)
-    cy, sy = np.cos(rpy[:, 2] / 2), np.sin(rpy[:, 2] / 2)
-    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=1)
+def scaled_perturbations(pert: Perturbations, scale: float) -> Perturbations:
+    if scale == 1.0:
+        return pert
+    return dataclasses.replace(pert, push_force_n=scale * pert.push_force_n, push_torque_nm=scale * pert.push_torque_nm,
+                               impulse_lin_mps=scale * pert.impulse_lin_mps, impulse_ang_radps=scale * pert.impulse_ang_radps)
 
 
 class BruceVecEnv:
@@ -190,8 +180,15 @@ class BruceVecEnv:
         self._rollout = rollout.Rollout(nthread=config.nthread)
         self.nstate = mujoco.mj_stateSize(self.model, STATE_SPEC)
         nq, nv = self.model.nq, self.model.nv
-        self.sl_qpos = slice(1, 1 + nq)
-        self.sl_qvel = slice(1 + nq, 1 + nq + nv)
+        # MuJoCo's full-physics state is time, qpos, qvel, ... (mjtState order)
+        t_size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
+        self.sl_time = slice(0, t_size)
+        self.sl_qpos = slice(t_size, t_size + nq)
+        self.sl_qvel = slice(t_size + nq, t_size + nq + nv)
+        shift = lambda sl, by: slice(by + sl.start, by + sl.stop)
+        self.sl_base_quat = shift(idx.base_quat, self.sl_qpos.start)
+        self.sl_base_linvel = shift(idx.base_linvel, self.sl_qvel.start)
+        self.sl_base_angvel = shift(idx.base_angvel, self.sl_qvel.start)
         self.base_body = idx.base_body
         self.scales = config.reward_scales()
         self.only_positive = R.REWARD_SETS[config.reward_set].only_positive
@@ -199,6 +196,9 @@ class BruceVecEnv:
         """Weight of the clock-driven stepping reference added to the joint targets (0 = off)."""
         self.assist_scale = 0.0
         """Weight of the assist wrench on the base (0 = off)."""
+        self.robust_scale = 1.0
+        """Fraction of the configured randomization ranges (about the nominal model), observation
+        noise and push magnitudes that is applied (1 = as configured; the trainer ramps it up)."""
 
         data = mujoco.MjData(self.model)
         data.qpos[:] = nominal_qpos(self.model, idx)
@@ -245,27 +245,31 @@ class BruceVecEnv:
         return self._observe(np.arange(self.num_envs), fill_history=True)
 
     def _randomize_model(self, i: int) -> None:
-        dr, m, base = self.cfg.randomization, self.models[i], self.model
-        u = lambda r, size=None: self.rng.uniform(r[0], r[1], size)
+        dr, m, base, rho = self.cfg.randomization, self.models[i], self.model, self.robust_scale
         b, idx = self.base_body, self.index
+        contact_geoms = [idx.floor_geom, *idx.foot_geoms]
+
+        def u(bounds, nominal, size=None):
+            return self.rng.uniform(*ramped(bounds, nominal, rho), size)
+
         if dr.payload_kg is not None:
-            m.body_mass[b] = base.body_mass[b] + u(dr.payload_kg)
+            m.body_mass[b] = base.body_mass[b] + u(dr.payload_kg, 0.0)
             m.body_inertia[b] = base.body_inertia[b] * m.body_mass[b] / base.body_mass[b]
         if dr.com_shift_m is not None:
-            m.body_ipos[b] = base.body_ipos[b] + u(dr.com_shift_m, 3)
+            m.body_ipos[b] = base.body_ipos[b] + u(dr.com_shift_m, 0.0, 3)
         if dr.floor_friction is not None:
-            f = u(dr.floor_friction)
-            m.geom_friction[[idx.floor_geom, *idx.foot_geoms], 0] = f
+            f = u(dr.floor_friction, float(base.geom_friction[contact_geoms, 0].max()))
+            m.geom_friction[contact_geoms, 0] = f
             self.friction[i] = f
         if dr.restitution is not None:
-            m.geom_solref[[idx.floor_geom, *idx.foot_geoms], 1] = 1.0 - u(dr.restitution)
+            m.geom_solref[contact_geoms, 1] = 1.0 - u(dr.restitution, 1.0 - float(base.geom_solref[idx.floor_geom, 1]))
         if dr.joint_friction_nm is not None:
-            m.dof_frictionloss[idx.leg_dof] = u(dr.joint_friction_nm, 10)
+            m.dof_frictionloss[idx.leg_dof] = u(dr.joint_friction_nm, base.dof_frictionloss[idx.leg_dof], 10)
         if dr.armature_add is not None:
-            m.dof_armature[idx.leg_dof] = base.dof_armature[idx.leg_dof] + u(dr.armature_add, 10)
-        strength = u(dr.motor_strength) if dr.motor_strength is not None else 1.0
-        kp = KP_LEG * strength * (u(dr.kp_factor) if dr.kp_factor is not None else 1.0)
-        kd = KD_LEG * strength * (u(dr.kd_factor) if dr.kd_factor is not None else 1.0)
+            m.dof_armature[idx.leg_dof] = base.dof_armature[idx.leg_dof] + u(dr.armature_add, 0.0, 10)
+        strength = u(dr.motor_strength, 1.0) if dr.motor_strength is not None else 1.0
+        kp = KP_LEG * strength * (u(dr.kp_factor, 1.0) if dr.kp_factor is not None else 1.0)
+        kd = KD_LEG * strength * (u(dr.kd_factor, 1.0) if dr.kd_factor is not None else 1.0)
         set_leg_actuation(m, "position", kp, kd, idx)
         self.mass[i] = float(m.body_mass.sum())
 
@@ -278,9 +282,10 @@ class BruceVecEnv:
                 self._randomize_model(int(i))
         state = np.tile(self.nominal_state, (k, 1))
         if cfg.randomization.init_euler_rad > 0:
-            rpy = self.rng.uniform(-cfg.randomization.init_euler_rad, cfg.randomization.init_euler_rad, (k, 3))
-            state[:, self.sl_qpos.start + 3 : self.sl_qpos.start + 7] = rpy_to_quat(rpy)
-        state[:, 0] = 0.0
+            tilt = self.robust_scale * cfg.randomization.init_euler_rad
+            rpy = self.rng.uniform(-tilt, tilt, (k, 3))
+            state[:, self.sl_base_quat] = quat_from_euler_xyz(rpy)
+        state[:, self.sl_time] = 0.0
         self.state[ids] = state
         self.commands[ids] = np.stack([self.rng.uniform(*cfg.command_vx_mps, k), self.rng.uniform(*cfg.command_vy_mps, k),
                                        self.rng.uniform(*cfg.command_yaw_radps, k)], axis=1)
@@ -291,10 +296,14 @@ class BruceVecEnv:
         self.targets[ids] = NOMINAL_LEG_Q
         self.contact_prev[ids] = True
         delay = cfg.randomization.action_delay_s
-        self.delay_substeps[ids] = (np.floor(self.rng.uniform(delay[0], delay[1] + 1e-9, k) / cfg.physics_dt_s + 0.5)
-                                    .astype(np.int64).clip(0, cfg.substeps) if delay else 0)
-        self.euler_bias[ids] = self.rng.uniform(-cfg.noise.euler_bias_rad, cfg.noise.euler_bias_rad, (k, 2)) \
-            if cfg.noise.euler_bias_rad > 0 else 0.0
+        if delay:
+            lo, hi = ramped(delay, 0.0, self.robust_scale)
+            delay_s = self.rng.uniform(lo, hi + 1e-9, k)
+            self.delay_substeps[ids] = np.floor(delay_s / cfg.physics_dt_s + 0.5).astype(np.int64).clip(0, cfg.substeps)
+        else:
+            self.delay_substeps[ids] = 0
+        bias = self.robust_scale * cfg.noise.euler_bias_rad
+        self.euler_bias[ids] = self.rng.uniform(-bias, bias, (k, 2)) if bias > 0 else 0.0
 
     # ------------------------------------------------------------------ stepping
     def phase(self) -> np.ndarray:
@@ -309,15 +318,15 @@ class BruceVecEnv:
         """World (force, torque) of the training wheels on the base at the current state,
         held over the next policy step's substeps."""
         qpos, qvel = self.state[:, self.sl_qpos], self.state[:, self.sl_qvel]
-        quat = qpos[:, 3:7]
+        quat = qpos[:, self.index.base_quat]
         z_body = rotate(quat, np.tile([0.0, 0.0, 1.0], (len(quat), 1)))
         tilt_axis = np.cross(z_body, [0.0, 0.0, 1.0])[:, :2]
-        ang_vel_world = rotate(quat, qvel[:, 3:6])[:, :2]
-        yaw = quat_to_rpy(quat)[:, 2]
+        ang_vel_world = rotate(quat, qvel[:, self.index.base_angvel])[:, :2]
+        yaw = euler_xyz(quat)[:, 2]
         c, s = np.cos(yaw), np.sin(yaw)
         cmd = self.commands
         cmd_world = np.stack([c * cmd[:, 0] - s * cmd[:, 1], s * cmd[:, 0] + c * cmd[:, 1]], axis=1)
-        return assist_wrench(tilt_axis, ang_vel_world, cmd_world - qvel[:, :2], self.mass, self.assist_scale,
+        return assist_wrench(tilt_axis, ang_vel_world, cmd_world - qvel[:, self.index.base_linvel][:, :2], self.mass, self.assist_scale,
                              self.cfg.assist)
 
     def _controls(self, targets: np.ndarray, push: bool, assist: bool) -> np.ndarray:
@@ -356,7 +365,7 @@ class BruceVecEnv:
         cfg, n = self.cfg, self.num_envs
         actions = np.clip(np.asarray(actions, dtype=float), -cfg.action_clip, cfg.action_clip)
         targets = self.joint_targets(actions)
-        pert = cfg.perturbations
+        pert = scaled_perturbations(cfg.perturbations, self.robust_scale)
         push = self._every(pert.push_interval_s)
         self.push_force[:] = 0.0
         self.push_torque[:] = 0.0
@@ -365,9 +374,9 @@ class BruceVecEnv:
             if pert.push_torque_nm > 0:
                 self.push_torque[:] = self.rng.uniform(-pert.push_torque_nm, pert.push_torque_nm, (n, 3))
         if self._every(pert.impulse_interval_s):
-            qv = self.sl_qvel.start
-            self.state[:, qv : qv + 2] += self.rng.uniform(-pert.impulse_lin_mps, pert.impulse_lin_mps, (n, 2))
-            self.state[:, qv + 3 : qv + 6] += self.rng.uniform(-pert.impulse_ang_radps, pert.impulse_ang_radps, (n, 3))
+            lin = self.sl_base_linvel
+            self.state[:, lin.start : lin.start + 2] += self.rng.uniform(-pert.impulse_lin_mps, pert.impulse_lin_mps, (n, 2))
+            self.state[:, self.sl_base_angvel] += self.rng.uniform(-pert.impulse_ang_radps, pert.impulse_ang_radps, (n, 3))
 
         assist = self.assist_scale > 0
         ctrl = self._controls(targets, push, assist)
@@ -384,7 +393,8 @@ class BruceVecEnv:
         energy_cost = power.mean(axis=1)
         last = sens[:, -1]
         qpos, qvel = self.state[:, self.sl_qpos], self.state[:, self.sl_qvel]
-        low, tilted, touching = fall_flags(qpos[:, 2], cos_tilt(qpos[:, 3:7]), last[:, idx.sens_floor_contact], cfg.fall)
+        low, tilted, touching = fall_flags(qpos[:, idx.base_pos][:, 2], cos_tilt(qpos[:, idx.base_quat]),
+                                           last[:, idx.sens_floor_contact], cfg.fall)
         fallen = low | tilted | touching
         timed_out = (self.episode_step >= cfg.episode_steps) & ~fallen
 
@@ -403,13 +413,13 @@ class BruceVecEnv:
 
     def _reward_context(self, qpos, qvel, sensors, power) -> dict:
         idx, cfg = self.index, self.cfg
-        quat = qpos[:, 3:7]
-        rpy = quat_to_rpy(quat)
+        quat = qpos[:, idx.base_quat]
+        rpy = euler_xyz(quat)
         yaw = rpy[:, 2]
         c, s = np.cos(yaw), np.sin(yaw)
-        v = qvel[:, 0:3]
+        v = qvel[:, idx.base_linvel]
         vel_heading = np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
-        ang_vel_base = qvel[:, 3:6]
+        ang_vel_base = qvel[:, idx.base_angvel]
         gravity_b = rotate_inverse(quat, np.tile([0.0, 0.0, -1.0], (len(quat), 1)))
         touch = sensors[:, idx.sens_touch]
         foot_force = np.stack([touch[:, 0] + touch[:, 1], touch[:, 2] + touch[:, 3]], axis=1)
@@ -432,7 +442,7 @@ class BruceVecEnv:
             contact=contact, foot_height=foot_height, stance=spec.stance_mask(self.phase()),
             roll_pitch=rpy[:, :2], gravity_b=gravity_b, foot_force=foot_force,
             q_yaw_roll=qpos[:, idx.leg_qpos[self.yaw_roll]], q0_yaw_roll=NOMINAL_LEG_Q[self.yaw_roll],
-            base_height=qpos[:, 2], self_contact=sensors[:, idx.sens_self_contact][:, 0],
+            base_height=qpos[:, idx.base_pos][:, 2], self_contact=sensors[:, idx.sens_self_contact][:, 0],
             action=self.actions, action_prev=self.actions_prev, action_prev2=self.actions_prev2,
             feet_lateral=feet_lateral, base_acc=(v - self.vel_prev) / cfg.policy_dt_s,
             qdd=(qd - self.qd_prev) / cfg.policy_dt_s, power=power,
@@ -456,10 +466,10 @@ class BruceVecEnv:
         cfg, idx = self.cfg, self.index
         qpos, qvel = self.state[:, self.sl_qpos], self.state[:, self.sl_qvel]
         n = self.num_envs
-        rpy = quat_to_rpy(qpos[:, 3:7])
+        rpy = euler_xyz(qpos[:, idx.base_quat])
         frame_clean = spec.policy_frame(self.commands, self.phase(), qpos[:, idx.leg_qpos] - NOMINAL_LEG_Q,
-                                        qvel[:, idx.leg_dof], qvel[:, 3:6], self.actions, rpy[:, :2])
-        noise = cfg.noise
+                                        qvel[:, idx.leg_dof], qvel[:, idx.base_angvel], self.actions, rpy[:, :2])
+        noise = scaled_noise(cfg.noise, self.robust_scale)
         frame = frame_clean.copy()
         if noise.q_rad:
             frame[:, spec.SLICE_Q] += self.rng.normal(0, noise.q_rad, (n, 10))
@@ -471,7 +481,7 @@ class BruceVecEnv:
 
         yaw = rpy[:, 2]
         c, s = np.cos(yaw), np.sin(yaw)
-        v = qvel[:, 0:3]
+        v = qvel[:, idx.base_linvel]
         vel_heading = np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
         contact = (self._last_sensors["contact"] if self._last_sensors is not None else np.ones((n, 2), bool)).astype(float)
         critic = np.concatenate([
@@ -495,7 +505,7 @@ class BruceVecEnv:
     _BUFFERS = ("state", "episode_step", "global_step", "commands", "actions", "actions_prev", "actions_prev2",
                 "targets", "delay_substeps", "euler_bias", "air_time", "contact_prev", "qd_prev", "vel_prev",
                 "push_force", "push_torque", "friction", "mass", "obs_hist", "critic_hist", "reference_scale",
-                "assist_scale")
+                "assist_scale", "robust_scale")
     _MODEL_FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "geom_solref", "dof_frictionloss",
                      "dof_armature", "actuator_gainprm", "actuator_biasprm")
 
@@ -510,7 +520,8 @@ class BruceVecEnv:
 
     def set_state(self, state: dict) -> None:
         for k in self._BUFFERS:
-            setattr(self, k, copy.deepcopy(state[k]))
+            if k in state:  # resume files written before a buffer existed keep its default
+                setattr(self, k, copy.deepcopy(state[k]))
         self.rng.bit_generator.state = state["rng"]
         self._last_sensors = copy.deepcopy(state["last_sensors"])
         if "models" in state:

@@ -34,6 +34,9 @@ def milestones(progress: dict[str, list[float]], episode_length_s: float) -> lis
         ("walking milestone: w = 0 and full-length episodes",
          lambda i: progress["reference_scale"][i] == 0 and progress["assist_scale"][i] == 0
          and progress["episode_length_s"][i] >= 0.95 * episode_length_s),
+        ("robustness ramp started (r > 0)", lambda i: progress.get("robust_scale", [0] * len(rows))[i] > 0),
+        ("randomization, noise and pushes at full scale (r = 1)",
+         lambda i: progress.get("robust_scale", [0] * len(rows))[i] >= 1),
     )
     if "assist_scale" not in progress:
         return found
@@ -56,18 +59,22 @@ def model_card_phases(progress: dict, cfg: dict, phases: list[dict]) -> list[str
     return lines + [""]
 
 
-def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_resume: bool = False) -> Path:
+def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_resume: bool = False,
+            snapshot: int | None = None) -> Path:
+    """``snapshot``: package snapshots/itNNNNN.pt of the run instead of its last checkpoint."""
     run = Path(run)
-    load_checkpoint(run / "checkpoint.pt")  # refuse to package a broken checkpoint
+    source = run / "checkpoint.pt" if snapshot is None else run / "snapshots" / f"it{snapshot:05d}.pt"
+    load_checkpoint(source)  # refuse to package a broken checkpoint
     dest = CHECKPOINT_DIR / name / tag
     dest.mkdir(parents=True, exist_ok=True)
-    files = ["checkpoint.pt", "config.json", "progress.csv"] + (["phases.json"] if (run / "phases.json").exists() else [])
+    shutil.copy2(source, dest / "checkpoint.pt")
+    files = ["config.json", "progress.csv"] + (["phases.json"] if (run / "phases.json").exists() else [])
     for f in files + (["resume.pt"] if with_resume else []):
         shutil.copy2(run / f, dest / f)
     cfg = json.loads((run / "config.json").read_text())
     limit_w = cfg["algo"]["energy_limit_w"] if cfg["algo"]["algo"] != "ppo" else None
     plot_runs([dest], dest / "curves.png", {"energy_cost_w": limit_w, "mirror_cost": 0.05} if limit_w else None)
-    blob = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=False)
+    blob = torch.load(source, map_location="cpu", weights_only=False)
     progress = read_progress(dest)
     last = {k: v[-1] for k, v in progress.items()}
     phases = json.loads((run / "phases.json").read_text()) if (run / "phases.json").exists() else []
@@ -76,6 +83,8 @@ def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_
         f"# {name} / {tag}", "",
         f"- algorithm: `{cfg['algo']['algo']}`; seed {cfg['seed']}; command vx {cfg['env']['command_vx_mps']} m/s",
         f"- command: `{command}`",
+        (f"- snapshot of iteration {snapshot}; the logs and resume.pt run on to iteration {int(progress['iteration'][-1])}\n"
+         if snapshot is not None else "") +
         f"- iterations {blob['iteration']}, environment steps {blob['env_steps']:,}, "
         f"training wall-clock {blob['wall_s'] / 3600:.2f} h of the trainer process on this 2-core machine (one core per "
         "training; the hours below include slow-downs from other work on the machine)",
@@ -84,7 +93,8 @@ def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_
         + ("performance-gated fade, see below" if wheels else f"fixed fade {cfg['reference_fade']}")
         + "); the `ppo` / `eco` controllers refuse a checkpoint with either above zero",
         f"- domain randomization, observation noise, training pushes: "
-        f"{'on' if cfg['env']['randomization']['payload_kg'] is not None else 'off'} in the last phase",
+        f"{'on' if cfg['env']['randomization']['payload_kg'] is not None else 'off'} in the last phase, at scale "
+        f"r = {blob.get('robust_scale', 0.0):g} of the paper's ranges at this checkpoint",
         f"- last iteration: episode length {last.get('episode_length_s', float('nan')):.2f} s, "
         f"energy cost {last.get('energy_cost_w', float('nan')):.2f} W, mirror cost {last.get('mirror_cost', float('nan')):.3f}, "
         f"lambda energy {last.get('lambda_energy', float('nan')):.4f}, lambda mirror {last.get('lambda_mirror', float('nan')):.4f}",
@@ -107,11 +117,15 @@ def main(argv=None) -> int:
     p.add_argument("--command", default="", help="the training command, for the README")
     p.add_argument("--notes", default="", help="free text appended to the README")
     p.add_argument("--with-resume", action="store_true", help="also copy resume.pt (exact resume in a later session)")
+    p.add_argument("--snapshot", type=int, default=None,
+                   help="package the run's snapshots/itNNNNN.pt of this iteration instead of its last checkpoint")
     args = p.parse_args(argv)
-    if not (Path(args.run) / "checkpoint.pt").exists():
-        print(f"error: {args.run}/checkpoint.pt not found", file=sys.stderr)
+    source = (Path(args.run) / "checkpoint.pt" if args.snapshot is None
+              else Path(args.run) / "snapshots" / f"it{args.snapshot:05d}.pt")
+    if not source.exists():
+        print(f"error: {source} not found", file=sys.stderr)
         return 2
-    print(package(Path(args.run), args.name, args.tag, args.command, args.notes, args.with_resume))
+    print(package(Path(args.run), args.name, args.tag, args.command, args.notes, args.with_resume, args.snapshot))
     return 0
 
 

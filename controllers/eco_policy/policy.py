@@ -25,6 +25,7 @@ from controllers.eco_policy import spec
 from controllers.eco_policy.networks import ActorCritic
 from sim.controller import Observation
 from sim.robot import NOMINAL_LEG_Q
+from sim.rotations import euler_xyz
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 FORMAT = "bruce-eco-policy-v1"
@@ -70,13 +71,6 @@ def load_checkpoint(path: str | Path) -> tuple[ActorCritic, dict]:
                     "assist_scale": float(blob.get("assist_scale", 0.0))}
 
 
-def roll_pitch(quat_wxyz: np.ndarray) -> np.ndarray:
-    w, x, y, z = quat_wxyz
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
-    return np.array([roll, pitch])
-
-
 class PolicyController:
     """Runs one or more checkpoints of a method; see the module docstring."""
 
@@ -118,7 +112,7 @@ class PolicyController:
     def frame(self, obs: Observation) -> np.ndarray:
         phase = ((obs.t_s - self.t0) / spec.GAIT_CYCLE_S) % 1.0
         return spec.policy_frame(obs.command[None], np.array([phase]), (obs.q - NOMINAL_LEG_Q)[None], obs.qd[None],
-                                 obs.base_gyro[None], self.action[None], roll_pitch(obs.base_quat_wxyz)[None])[0]
+                                 obs.base_gyro[None], self.action[None], euler_xyz(obs.base_quat_wxyz)[None, :2])[0]
 
     def act(self, obs: Observation) -> np.ndarray:
         clip = self.cfg["env"]["obs_clip"]

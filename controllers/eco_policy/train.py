@@ -8,7 +8,9 @@ Writes into --out: config.json (the resolved configuration), progress.csv (one r
 iteration), TensorBoard events, checkpoint.pt (the policy: small, what the controller
 loads) and resume.pt (everything needed to continue exactly: optimizer, multipliers,
 environment state, random generators). Both are rewritten atomically every --save-every
-iterations and at the end.
+iterations and at the end; each checkpoint is also kept as snapshots/itNNNNN.pt, so that
+any saved iteration can be evaluated or packaged later. Phase changes made at --resume
+are appended to phases.json.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import dataclasses
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -48,6 +51,8 @@ class TrainConfig:
     save_every: int = 25
     curriculum: C.Curriculum = field(default_factory=C.Curriculum)
     """Training wheels: the performance-gated fade of the assist and the stepping reference."""
+    robust_ramp: C.RobustRamp = field(default_factory=C.RobustRamp)
+    """With randomization, noise or pushes on: their gated ramp, after the training wheels."""
     multipliers_after_curriculum: bool = True
     """ECO's Lagrange multipliers hold their initial value until the training wheels are off:
     with the mirror multiplier growing from the start, ECO stalled at the last of the assist."""
@@ -107,10 +112,13 @@ def config_from_dict(d: dict) -> TrainConfig:
     env["noise"] = ObsNoise(**env["noise"])
     env["fall"] = FallCriteria(**env["fall"])
     env["assist"] = C.Assist(**env.get("assist", {}))
+    # runs written before the ramp existed switched their robustness terms on at once
+    ramp = C.RobustRamp(**d["robust_ramp"]) if "robust_ramp" in d else C.RobustRamp(start_scale=1.0)
     # runs written before the curriculum existed trained without it
     curriculum = C.Curriculum(**d["curriculum"]) if "curriculum" in d else C.Curriculum(enabled=False)
-    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in ("env", "algo", "curriculum")}
-    return TrainConfig(env=EnvConfig(**env), algo=AlgoConfig(**tuples(d["algo"])), curriculum=curriculum, **rest)
+    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in ("env", "algo", "curriculum", "robust_ramp")}
+    return TrainConfig(env=EnvConfig(**env), algo=AlgoConfig(**tuples(d["algo"])), curriculum=curriculum,
+                       robust_ramp=ramp, **rest)
 
 
 def _save_atomic(obj, path: Path) -> None:
@@ -131,7 +139,7 @@ class Trainer:
     CSV_FIELDS = ("iteration", "env_steps", "wall_s", "steps_per_s", "reward_per_step", "episode_reward",
                   "episode_length_s", "energy_cost_w", "mirror_cost", "lambda_energy", "lambda_mirror",
                   "energy_limit_w", "bc_weight", "actor_frozen", "curriculum_weight", "assist_scale",
-                  "reference_scale", "gate_open", "speed_ratio", "time_between_falls_s", "fall_rate", "approx_kl",
+                  "reference_scale", "robust_scale", "gate_open", "speed_ratio", "time_between_falls_s", "fall_rate", "approx_kl",
                   "clip_fraction", "explained_variance", "entropy", "learning_rate", "loss_value", "action_std")
 
     def __init__(self, cfg: TrainConfig, out: Path, resume: bool = False):
@@ -145,6 +153,10 @@ class Trainer:
         self.iteration, self.env_steps, self.wall_s = 0, 0, 0.0
         self.weight = cfg.curriculum.start_weight if cfg.curriculum.enabled else None
         """The curriculum weight w the next iteration trains with (None: no curriculum)."""
+        self.robust_scale = cfg.robust_ramp.start_scale if robustness_on(cfg.env) else None
+        """Scale of randomization, noise and pushes the next iteration trains with (None: all off)."""
+        if self.robust_scale is not None:
+            self.env.robust_scale = self.robust_scale
         self.trained_scales = self.scales()
         """(assist, reference) scales of the last iteration trained (recorded in checkpoints)."""
         n = self.env.num_envs
@@ -264,16 +276,21 @@ class Trainer:
     def step(self) -> dict:
         start = time.perf_counter()
         self.trained_scales = self.env.assist_scale, self.env.reference_scale = self.scales()
+        self.env.robust_scale = 1.0 if self.robust_scale is None else self.robust_scale
         weight = self.weight
         batch, stats, terms, gate = self.collect()
         gate_open = C.gate_open(gate, self.cfg.curriculum)
         if self.weight is not None:
             self.weight = C.next_weight(self.weight, gate, self.cfg.curriculum)
+        if self.robust_scale is not None and not weight:  # ramps only once the wheels are off
+            self.robust_scale = C.next_robust_scale(self.robust_scale, gate, self.cfg.robust_ramp)
         mirror = self.mirror_cost(batch.obs)
         self.learner.energy_limit_w = self.cfg.energy_limit_w(self.iteration)
         frozen = self.iteration < self.cfg.critic_warmup_iterations
-        self.learner.multipliers_hold = (self.cfg.multipliers_after_curriculum and self.weight is not None
-                                         and weight > 0)
+        ramping = (self.robust_scale is not None and self.env.robust_scale < 1.0
+                   and self.cfg.robust_ramp.hold_multipliers)
+        self.learner.multipliers_hold = ramping or (self.cfg.multipliers_after_curriculum and self.weight is not None
+                                                    and weight > 0)
         bc_weight = self.cfg.bc_weight_at(self.iteration)
         learn = self.learner.update(batch, stats["energy_cost_w"], mirror, generator=self.generator, actor_frozen=frozen,
                                     bc_reference=self.bc_reference, bc_weight=bc_weight)
@@ -286,6 +303,7 @@ class Trainer:
                    mirror_cost=mirror, energy_limit_w=self.learner.energy_limit_w, bc_weight=bc_weight,
                    actor_frozen=float(frozen), curriculum_weight=math.nan if weight is None else weight,
                    assist_scale=self.env.assist_scale, reference_scale=self.env.reference_scale,
+                   robust_scale=math.nan if self.robust_scale is None else self.env.robust_scale,
                    gate_open=float(gate_open), speed_ratio=gate.speed_ratio,
                    time_between_falls_s=gate.time_between_falls_s,
                    action_std=float(self.policy.log_std.detach().exp().mean()), **stats,
@@ -328,11 +346,16 @@ class Trainer:
         assist, reference = self.trained_scales
         _save_atomic({"format": "bruce-eco-policy-v1", "config": cfg_dict, "policy": actor_only,
                       "assist_scale": assist, "reference_scale": reference,
+                      "robust_scale": self.env.robust_scale if self.robust_scale is not None else 0.0,
                       "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s},
                      self.out / "checkpoint.pt")
+        snapshots = self.out / "snapshots"
+        snapshots.mkdir(exist_ok=True)
+        shutil.copyfile(self.out / "checkpoint.pt", snapshots / f"it{self.iteration:05d}.pt")
         _save_atomic({"policy": self.policy.state_dict(), "learner": self.learner.state_dict(),
                       "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
                       "curriculum_weight": self.weight, "trained_scales": self.trained_scales,
+                      "robust_scale": self.robust_scale,
                       "env": self.env.get_state(), "obs": self.obs, "critic_obs": self.critic_obs,
                       "ep_return": self.ep_return, "ep_length": self.ep_length,
                       "torch_rng": torch.get_rng_state(), "generator": self.generator.get_state()},
@@ -357,6 +380,8 @@ class Trainer:
         if self.weight is not None:
             self.weight = state.get("curriculum_weight", self.weight)
         self.trained_scales = tuple(state.get("trained_scales", self.trained_scales))
+        if self.robust_scale is not None and state.get("robust_scale") is not None:
+            self.robust_scale = state["robust_scale"]
         self.env.set_state(state["env"])
         self.obs, self.critic_obs = state["obs"], state["critic_obs"]
         self.ep_return, self.ep_length = state["ep_return"], state["ep_length"]
@@ -396,6 +421,12 @@ def energy_threshold_j_for(speed_mps: float) -> float:
 
 
 DEFAULT_SPEED_RANGE = (0.05, 0.35)
+DEFAULT_ENERGY_COEF = 0.001
+
+
+def robustness_on(env: EnvConfig) -> bool:
+    return (env.randomization.needs_model_copies or env.perturbations != Perturbations.off()
+            or env.noise != ObsNoise.off())
 
 
 def robust_env(env: EnvConfig, robust: bool) -> EnvConfig:
@@ -406,11 +437,20 @@ def robust_env(env: EnvConfig, robust: bool) -> EnvConfig:
                                noise=ObsNoise.off())
 
 
+def energy_schedule_w(schedule_j, episode_s: float) -> tuple:
+    """--energy-schedule START_J,END_J,FROM,TO as TrainConfig.energy_limit_schedule (W); () if not given."""
+    if schedule_j is None:
+        return ()
+    start_j, end_j, first, last = schedule_j
+    return start_j / episode_s, end_j / episode_s, int(first), int(last)
+
+
 def build_config(args) -> TrainConfig:
     lo, hi = (args.speed, args.speed) if args.speed is not None else (args.speed_range or DEFAULT_SPEED_RANGE)
     threshold_j = args.energy_threshold if args.energy_threshold is not None else energy_threshold_j_for(0.5 * (lo + hi))
     episode_s = 24.0
-    overrides = (("energy", -args.energy_coef),) if args.algo == "ppo" and args.energy_coef else ()
+    coef = DEFAULT_ENERGY_COEF if args.energy_coef is None else args.energy_coef
+    overrides = (("energy", -coef),) if args.algo == "ppo" and coef else ()
     env = robust_env(EnvConfig(
         num_envs=args.num_envs, physics_dt_s=args.physics_dt, command_vx_mps=(lo, hi), command_vy_mps=args.vy_range,
         command_yaw_radps=args.yaw_rate_range, reward_set=args.reward_set, reward_scales_override=overrides,
@@ -425,20 +465,25 @@ def build_config(args) -> TrainConfig:
                                                                            C.Curriculum.start_weight)
     curriculum = dataclasses.replace(C.Curriculum(enabled=not args.no_curriculum, start_weight=start_weight),
                                      **gate_overrides(args))
-    schedule = ()
-    if args.energy_schedule is not None:
-        start_j, end_j, first, last = args.energy_schedule
-        schedule = (start_j / episode_s, end_j / episode_s, int(first), int(last))
+    schedule = energy_schedule_w(args.energy_schedule, episode_s)
     return TrainConfig(env=env, algo=algo, iterations=args.iterations, steps_per_env=args.steps_per_env, seed=args.seed,
                        save_every=args.save_every, reference_fade=tuple(args.reference_fade), curriculum=curriculum,
                        init_from=str(Path(args.init_from).resolve()) if args.init_from else "",
                        critic_warmup_iterations=args.critic_warmup, bc_weight=args.bc_weight,
                        bc_until_iteration=args.bc_until, freeze_obs_norm=bool(args.init_from),
-                       energy_limit_schedule=schedule)
+                       energy_limit_schedule=schedule, robust_ramp=C.RobustRamp(**ramp_overrides(args)))
 
 
 GATE_FLAGS = {"fade_step": "step", "gate_fall_s": "min_time_between_falls_s", "gate_contact": "min_contact_number",
               "gate_speed_ratio": "min_speed_ratio"}
+
+
+RAMP_FLAGS = {"robust_start": "start_scale", "robust_step": "step", "robust_gate_fall_s": "min_time_between_falls_s",
+              "robust_gate_speed_ratio": "min_speed_ratio"}
+
+
+def ramp_overrides(args) -> dict:
+    return {field: getattr(args, flag) for flag, field in RAMP_FLAGS.items() if getattr(args, flag) is not None}
 
 
 def gate_overrides(args) -> dict:
@@ -475,7 +520,9 @@ def main(argv=None) -> int:
     p.add_argument("--energy-threshold", type=float, default=None,
                    help="energy budget b1 in J per 24 s episode (default 60/70/80 J at 0.10/0.15/0.20 m/s); "
                         "the constraint is on the mean power: b1 / 24 s (60 J = 2.5 W)")
-    p.add_argument("--energy-coef", type=float, default=0.001, help="PPO baseline: energy penalty mu_e (reward -mu_e * W)")
+    p.add_argument("--energy-coef", type=float, default=None,
+                   help=f"PPO baseline: energy penalty mu_e (reward -mu_e * W; default {DEFAULT_ENERGY_COEF:g}; "
+                        "also at --resume, a recorded phase change)")
     p.add_argument("--num-envs", type=int, default=1024)
     p.add_argument("--steps-per-env", type=int, default=24)
     p.add_argument("--iterations", type=int, default=1500, help="total iterations (also when resuming)")
@@ -527,6 +574,16 @@ def main(argv=None) -> int:
     p.add_argument("--robust", action="store_true",
                    help="the paper's domain randomization, observation noise and training pushes (the final phase; "
                         "with --resume: switched on from here on)")
+    r = C.RobustRamp()
+    p.add_argument("--robust-start", type=float, default=None,
+                   help=f"robustness scale r when the --robust phase begins (1 = all at once; default {r.start_scale:g})")
+    p.add_argument("--robust-step", type=float, default=None,
+                   help=f"increase of r per iteration that passes the robustness gate (default {r.step:g})")
+    p.add_argument("--robust-gate-fall-s", type=float, default=None,
+                   help=f"robustness gate: minimum mean time between falls [s] (default {r.min_time_between_falls_s:g})")
+    p.add_argument("--robust-gate-speed-ratio", type=float, default=None,
+                   help=f"robustness gate: minimum mean forward speed / mean commanded speed (default "
+                        f"{r.min_speed_ratio:g}); the --robust-* flags also apply at --resume (a recorded phase change)")
     p.add_argument("--save-every", type=int, default=25)
     p.add_argument("--out", default=None, help="run folder (default runs/<algo>-<timestamp>)")
     p.add_argument("--resume", default=None, help="continue the run in this folder")
@@ -543,14 +600,33 @@ def main(argv=None) -> int:
         cfg = config_from_dict(json.loads((out / "config.json").read_text()))
         env = dataclasses.replace(cfg.env, nthread=args.threads)
         changes = {}
-        if args.robust and not cfg.env.randomization.needs_model_copies:
-            env, changes["robust"] = robust_env(env, True), True
+        ramp = cfg.robust_ramp
+        if args.robust and not robustness_on(cfg.env):
+            env, changes["robust"], ramp = robust_env(env, True), True, C.RobustRamp()
+        ramp_changes = {k: v for k, v in ramp_overrides(args).items() if getattr(ramp, k) != v}
+        if ramp_changes or changes.get("robust"):
+            ramp = dataclasses.replace(ramp, **ramp_changes)
+            changes["robust_ramp"] = dataclasses.asdict(ramp)
         if args.speed_range is not None and tuple(args.speed_range) != tuple(cfg.env.command_vx_mps):
             env, changes["command_vx_mps"] = dataclasses.replace(env, command_vx_mps=tuple(args.speed_range)), args.speed_range
+        if args.energy_coef is not None and cfg.algo.algo == "ppo":
+            scales = dict(env.reward_scales_override)
+            if scales.get("energy") != -args.energy_coef:
+                scales["energy"] = -args.energy_coef
+                env, changes["energy_coef"] = dataclasses.replace(env, reward_scales_override=tuple(scales.items())), \
+                    args.energy_coef
+        algo, schedule = cfg.algo, cfg.energy_limit_schedule
+        if args.energy_threshold is not None:
+            algo = dataclasses.replace(algo, energy_limit_w=args.energy_threshold / env.episode_length_s)
+            changes["energy_limit_w"] = algo.energy_limit_w
+        if args.energy_schedule is not None:
+            schedule = energy_schedule_w(args.energy_schedule, env.episode_length_s)
+            changes["energy_limit_schedule"] = schedule
         gates = {k: v for k, v in gate_overrides(args).items() if getattr(cfg.curriculum, k) != v}
         if gates:
             changes.update(gates)
-        cfg = dataclasses.replace(cfg, iterations=args.iterations, env=env,
+        cfg = dataclasses.replace(cfg, iterations=args.iterations, env=env, robust_ramp=ramp, algo=algo,
+                                  energy_limit_schedule=schedule,
                                   curriculum=dataclasses.replace(cfg.curriculum, **gates))
         trainer = Trainer(cfg, out, resume=True)
         if changes:
@@ -572,6 +648,8 @@ def main(argv=None) -> int:
         except CheckpointError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
+    if trainer.writer is not None:
+        print(f"TensorBoard: tensorboard --logdir {out / 'tb'}", flush=True)
     trainer.train(progress=not args.no_progress)
     print(f"saved {out}/checkpoint.pt after {trainer.iteration} iterations, {trainer.env_steps} env steps, "
           f"{trainer.wall_s / 60:.1f} min")
