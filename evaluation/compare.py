@@ -60,8 +60,11 @@ def _float_list(text: str, what: str) -> list[float]:
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m evaluation.compare", description=__doc__.split("\n\n")[0])
-    p.add_argument("--controllers", default="mpc,ppo,eco", help="comma-separated registered names")
+    p = argparse.ArgumentParser(prog="python -m evaluation.compare", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--controllers", default="mpc,ppo,eco",
+                   help=f"comma-separated names: {', '.join(registry.available())}, NAME=CHECKPOINT or "
+                        "package.module:Factory")
     p.add_argument("--speeds", default="0.1,0.15,0.2", help="commanded forward speeds [m/s], comma-separated")
     p.add_argument("--vy", type=float, default=0.0, help="commanded lateral speed [m/s]")
     p.add_argument("--yaw-rate", type=float, default=0.0, help="commanded yaw rate [rad/s]")
@@ -74,15 +77,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--save-records", action="store_true", help="also save every run's per-step record (.npz)")
     args = p.parse_args(argv)
 
-    args.controller_names = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    if not args.controller_names:
-        raise UsageError("--controllers is empty; give names such as --controllers stand,zero")
-    args.fingerprints = {}
-    for name in args.controller_names:
-        try:
-            args.fingerprints[name] = controller_fingerprint(name, registry.resolve(name))
-        except registry.ControllerError as exc:
-            raise UsageError(f"{exc} (fix --controllers)")
+    args.controller_names, args.fingerprints = parse_controllers(args.controllers)
     args.speed_list = _float_list(args.speeds, "speeds")
     if any(abs(v) > 1.0 for v in args.speed_list):
         raise UsageError(f"--speeds {args.speeds}: BRUCE walks at |v| <= 1.0 m/s; give speeds in m/s")
@@ -103,6 +98,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     check_out_dir(Path(args.out))
     return args
+
+
+def parse_controllers(text: str) -> tuple[list[str], dict[str, str]]:
+    """--controllers as names and their fingerprints; a name that does not resolve is a UsageError."""
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    if not names:
+        raise UsageError("--controllers is empty; give names such as --controllers stand,zero")
+    fingerprints = {}
+    for name in names:
+        try:
+            fingerprints[name] = controller_fingerprint(name, registry.resolve(name))
+        except registry.ControllerError as exc:
+            raise UsageError(f"{exc} (fix --controllers)")
+    return names, fingerprints
 
 
 def check_out_dir(out: Path) -> None:

@@ -62,7 +62,8 @@ def plot_runs(runs: list[Path], out: Path, limits: dict | None = None) -> Path:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m evaluation.curves", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m evaluation.curves", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("runs", nargs="+", help="run folders containing progress.csv")
     p.add_argument("--out", required=True, help="PNG file")
     p.add_argument("--energy-limit-w", type=float, default=None, help="draw this threshold on the energy panel")

@@ -231,19 +231,21 @@ def main(argv=None) -> int:
     from controllers import registry
     from evaluation.compare import UsageError, check_out_dir, current_fingerprints, summary_records
 
-    p = argparse.ArgumentParser(prog="python -m evaluation.push", description=__doc__.split("\n\n")[0])
-    p.add_argument("--controllers", default="mpc,ppo,eco")
+    p = argparse.ArgumentParser(prog="python -m evaluation.push", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--controllers", default="mpc,ppo,eco",
+                   help="comma-separated controller names (as in evaluation.compare), or NAME=CHECKPOINT")
     p.add_argument("--speed", type=float, default=0.1, help="walking speed command [m/s]")
     p.add_argument("--durations", default="0.1", help="push durations [s], comma-separated")
     p.add_argument("--max-force", type=float, default=300.0, help="upper end of the bisection [N]")
     p.add_argument("--resolution", type=float, default=1.0, help="bisection resolution [N]")
     p.add_argument("--warmup", type=float, default=2.0, help="walk this long before the push moment [s]")
     p.add_argument("--directions", default=",".join(map(str, DIRECTIONS_DEG)), help="degrees, comma-separated")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=default_jobs())
-    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--seed", type=int, default=0, help="seed of the walking episode before the push")
+    p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
+    p.add_argument("--executor", choices=("local", "ray"), default="local", help="local process pool or a Ray cluster")
     p.add_argument("--ray-address", default=None, help="ray.init(address=...) (default: start or join a local Ray)")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, help="output folder (resumable: finished tasks are kept)")
     args = p.parse_args(argv)
 
     def fail(msg: str) -> int:

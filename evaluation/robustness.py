@@ -26,11 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from controllers import registry
-from evaluation.compare import UsageError, check_out_dir
-from evaluation.trials import (
-    TrialSpec, clean_floats, controller_fingerprint, default_jobs, load_records, run_trials, write_json_atomic,
-    write_text_atomic,
-)
+from evaluation.compare import UsageError, check_out_dir, parse_controllers
+from evaluation.trials import TrialSpec, clean_floats, default_jobs, load_records, run_trials, write_json_atomic, write_text_atomic
 from sim.physics import PhysicsVariation, parse_variation, variation_names
 
 
@@ -80,15 +77,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     except (ValueError, TypeError) as exc:
         raise UsageError(str(exc))
     args.varied = [name for name, _ in variations]
-    args.controller_names = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    if not args.controller_names:
-        raise UsageError("--controllers is empty; give names such as --controllers mpc,ppo")
-    args.fingerprints = {}
-    for name in args.controller_names:
-        try:
-            args.fingerprints[name] = controller_fingerprint(name, registry.resolve(name))
-        except registry.ControllerError as exc:
-            raise UsageError(f"{exc} (fix --controllers)")
+    args.controller_names, args.fingerprints = parse_controllers(args.controllers)
     if not math.isfinite(args.speed) or abs(args.speed) > 1.0:
         raise UsageError(f"--speed must be a finite speed within +-1 m/s, got {args.speed}")
     if not (math.isfinite(args.duration) and args.duration > 0) or not 0 <= args.warmup < args.duration:
@@ -142,10 +131,13 @@ def heatmaps(rows: list[dict], controllers: list[str], out: Path) -> list[Path]:
                           else math.nan] for r in mine])
         fig, ax = plt.subplots(figsize=(5.5, 0.45 * len(mine) + 1.4))
         im = ax.imshow(np.nan_to_num(data, nan=1.0), cmap="Reds", vmin=0, vmax=1, aspect="auto")
+        shade = np.nan_to_num(data, nan=1.0)
         for i, r in enumerate(mine):
-            ax.text(0, i, f"{r['falls']}/{r['runs']}", ha="center", va="center", fontsize=8)
+            ink = lambda j: "white" if shade[i, j] > 0.6 else "black"
+            ax.text(0, i, f"{r['falls']}/{r['runs']}", ha="center", va="center", fontsize=8, color=ink(0))
             err = r["speed_error_pct"]
-            ax.text(1, i, "fell" if not math.isfinite(err) else f"{err:+.0f} %", ha="center", va="center", fontsize=8)
+            ax.text(1, i, "fell" if not math.isfinite(err) else f"{err:+.0f} %", ha="center", va="center", fontsize=8,
+                    color=ink(1))
         ax.set_xticks([0, 1], ["fall rate", "|speed error|"])
         ax.set_yticks(range(len(mine)), [r["condition"] for r in mine], fontsize=8)
         ax.set_title(f"{ctrl}: robustness (colour: 0 = good, 1 = all fell / 100 % error)", fontsize=9)

@@ -144,7 +144,8 @@ def plot_study(study_dir: Path, out: Path) -> list[Path]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m evaluation.studies", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m evaluation.studies", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
     pp = sub.add_parser("plan", help="print (and with --run launch) the training runs of a study")
     pp.add_argument("study", choices=STUDIES)

@@ -32,7 +32,8 @@ def harness_steps_per_s(sim: Simulation, seconds: float) -> float:
 
 
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement")
     p.add_argument("--repeats", type=int, default=3, help="best of this many")
     args = p.parse_args(argv)

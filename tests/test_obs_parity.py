@@ -9,11 +9,11 @@ import torch
 
 from controllers.eco_policy import spec
 from controllers.eco_policy.env import BruceVecEnv, ObsNoise, Perturbations, Randomization
-from controllers.eco_policy.policy import PolicyController, load_checkpoint
+from controllers.eco_policy.policy import PolicyController, checkpoints_for, load_checkpoint
 from controllers.eco_policy.train import config_from_dict
 from sim.harness import EpisodeConfig, Simulation, VelocityCommand, run_episode
 
-CHECKPOINT = "controllers/eco_policy/checkpoints/ppo/v0.20/checkpoint.pt"
+CHECKPOINT = checkpoints_for("ppo")[0]  # the committed PPO policy
 SPEED = 0.15
 
 

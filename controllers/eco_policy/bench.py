@@ -54,7 +54,8 @@ def raw_rate(cfg: EnvConfig, seconds: float) -> float:
 
 
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.bench", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.bench", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--num-envs", type=int, default=1024)
     p.add_argument("--seconds", type=float, default=10.0)
     args = p.parse_args(argv)

@@ -110,7 +110,8 @@ def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.package", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.package", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("run")
     p.add_argument("--name", required=True, help="controller name, e.g. eco or ppo")
     p.add_argument("--tag", required=True, help="sub-folder, e.g. v0.10")

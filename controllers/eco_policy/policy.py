@@ -214,8 +214,8 @@ def main(argv=None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.policy",
                                 description="Export a checkpoint to TorchScript and ONNX for deployment.")
-    p.add_argument("--checkpoint", required=True)
-    p.add_argument("--out", required=True)
+    p.add_argument("--checkpoint", required=True, help="a checkpoint.pt written by the trainer")
+    p.add_argument("--out", required=True, help="folder for policy.ts, policy.onnx and policy_spec.json")
     args = p.parse_args(argv)
     try:
         paths = export(args.checkpoint, args.out)

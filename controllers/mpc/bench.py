@@ -24,7 +24,8 @@ DEFAULT_SOLVERS = "osqp,proxqp"
 
 
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(prog="python -m controllers.mpc.bench", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m controllers.mpc.bench", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--seconds", type=float, default=3.0)
     p.add_argument("--solvers", default=DEFAULT_SOLVERS, help="whole-body QP solvers, comma-separated")
     args = p.parse_args(argv)
