@@ -75,6 +75,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
     p.add_argument("--out", default=None, help="output folder (default: results/compare-<timestamp>)")
     p.add_argument("--save-records", action="store_true", help="also save every run's per-step record (.npz)")
+    p.add_argument("--videos", action="store_true",
+                   help="also render a 6 s GIF of run 0 of each controller at the first speed into the report")
     args = p.parse_args(argv)
 
     args.controller_names, args.fingerprints = parse_controllers(args.controllers)
@@ -227,7 +229,28 @@ def write_figures(out: Path, records: list[dict], args) -> list[Path]:
     paths += trace_figures(traces, args.warmup, out, order)
     with open(out / "report.md", "a") as fh:
         fh.write("## Figures\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in paths))
+    if getattr(args, "videos", False):
+        clips = write_videos(out, traces, args)
+        with open(out / "report.md", "a") as fh:
+            fh.write("\n## Videos (run 0, first 6 s)\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in clips))
+        paths += clips
     return paths
+
+
+def write_videos(out: Path, traces: dict, args) -> list[Path]:
+    """One short GIF per controller from its saved run-0 record at the first speed."""
+    from sim.robot import load_model
+    from sim.video import record_video
+
+    model, clips = load_model(), []
+    for ctrl in args.controller_names:
+        path = traces.get((ctrl, args.speed_list[0]))
+        if path is None:
+            continue
+        with np.load(path) as f:
+            clips.append(record_video(ctrl, f["t"], f["qpos"], f["command"], model,
+                                      out / f"video_{file_stem(ctrl)}.gif", fps=10, width=320, height=240, max_s=6.0))
+    return clips
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -243,10 +266,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.save_records:
         (out / "records").mkdir(exist_ok=True)
 
-    specs = []
-    for ctrl in args.controller_names:
+    specs = []  # controllers interleaved, so that the progress bar's ETA is not that of the slowest first
+    for run in range(args.runs):
         for speed in args.speed_list:
-            for run in range(args.runs):
+            for ctrl in args.controller_names:
                 rec = str(out / "records" / f"{file_stem(ctrl)}_v{speed:.3f}_run{run}.npz") if args.save_records else None
                 if run == 0 and not args.save_records:  # one trace per group for the figures
                     rec = str(out / "traces" / f"{file_stem(ctrl)}_v{speed:.3f}.npz")

@@ -103,17 +103,22 @@ def write_video(frames, path: Path, fps: int) -> Path:
     return path
 
 
-def episode_video(result, model: mujoco.MjModel, path: Path, *, fps: int = 25, width: int = 480, height: int = 360,
-                  max_s: float | None = None) -> Path:
-    """Render a harness :class:`sim.harness.EpisodeResult` (or a saved record's arrays) to ``path``."""
+def episode_video(result, model: mujoco.MjModel, path: Path, **kwargs) -> Path:
+    """Render a harness :class:`sim.harness.EpisodeResult` to ``path`` (see :func:`record_video`)."""
     rec = result.record
-    t, qpos = rec.t, rec.qpos
+    return record_video(result.controller, rec.t, rec.qpos, rec.command, model, path, **kwargs)
+
+
+def record_video(name: str, t: np.ndarray, qpos: np.ndarray, command: np.ndarray, model: mujoco.MjModel, path: Path, *,
+                 fps: int = 25, width: int = 480, height: int = 360, max_s: float | None = None) -> Path:
+    """Render a recorded trajectory (per physics step: time, qpos, command) to ``path``,
+    the first ``max_s`` seconds of it if given."""
     if max_s is not None:
         keep = t <= t[0] + max_s
-        t, qpos = t[keep], qpos[keep]
+        t, qpos, command = t[keep], qpos[keep], command[keep]
     body = RobotIndex.of(model).base_body
     return write_video(render_frames(model, qpos, t, body=body, fps=fps, width=width, height=height,
-                                     labels=speed_labels(result.controller, t, qpos, rec.command)), path, fps)
+                                     labels=speed_labels(name, t, qpos, command)), path, fps)
 
 
 def speed_labels(name: str, t: np.ndarray, qpos: np.ndarray, command: np.ndarray):

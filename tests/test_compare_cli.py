@@ -38,3 +38,12 @@ def test_bad_input_gives_one_line_error(argv, message, capsys):
     assert compare.main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_compare_writes_a_clip_per_controller_into_the_report(tmp_path):
+    out = tmp_path / "clips"
+    assert compare.main(["--controllers", "stand", "--speeds", "0.0", "--runs", "1", "--duration", "1.0", "--warmup", "0.5",
+                 "--jobs", "1", "--videos", "--out", str(out)]) == 0
+    assert (out / "video_stand.gif").stat().st_size > 0
+    assert "video_stand.gif" in (out / "report.md").read_text()
+    assert (out / "speed_tracking.png").exists()
