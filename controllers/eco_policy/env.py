@@ -326,7 +326,8 @@ class BruceVecEnv:
         c, s = np.cos(yaw), np.sin(yaw)
         cmd = self.commands
         cmd_world = np.stack([c * cmd[:, 0] - s * cmd[:, 1], s * cmd[:, 0] + c * cmd[:, 1]], axis=1)
-        return assist_wrench(tilt_axis, ang_vel_world, cmd_world - qvel[:, self.index.base_linvel][:, :2], self.mass, self.assist_scale,
+        vel_error = cmd_world - qvel[:, self.index.base_linvel][:, :2]
+        return assist_wrench(tilt_axis, ang_vel_world, vel_error, self.mass, self.assist_scale,
                              self.cfg.assist)
 
     def _controls(self, targets: np.ndarray, push: bool, assist: bool) -> np.ndarray:

@@ -116,7 +116,8 @@ def config_from_dict(d: dict) -> TrainConfig:
     ramp = C.RobustRamp(**d["robust_ramp"]) if "robust_ramp" in d else C.RobustRamp(start_scale=1.0)
     # runs written before the curriculum existed trained without it
     curriculum = C.Curriculum(**d["curriculum"]) if "curriculum" in d else C.Curriculum(enabled=False)
-    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in ("env", "algo", "curriculum", "robust_ramp")}
+    nested = ("env", "algo", "curriculum", "robust_ramp")
+    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in nested}
     return TrainConfig(env=EnvConfig(**env), algo=AlgoConfig(**tuples(d["algo"])), curriculum=curriculum,
                        robust_ramp=ramp, **rest)
 
@@ -139,8 +140,8 @@ class Trainer:
     CSV_FIELDS = ("iteration", "env_steps", "wall_s", "steps_per_s", "reward_per_step", "episode_reward",
                   "episode_length_s", "energy_cost_w", "mirror_cost", "lambda_energy", "lambda_mirror",
                   "energy_limit_w", "bc_weight", "actor_frozen", "curriculum_weight", "assist_scale",
-                  "reference_scale", "robust_scale", "gate_open", "speed_ratio", "time_between_falls_s", "fall_rate", "approx_kl",
-                  "clip_fraction", "explained_variance", "entropy", "learning_rate", "loss_value", "action_std")
+                  "reference_scale", "robust_scale", "gate_open", "speed_ratio", "time_between_falls_s", "fall_rate",
+                  "approx_kl", "clip_fraction", "explained_variance", "entropy", "learning_rate", "loss_value", "action_std")
 
     def __init__(self, cfg: TrainConfig, out: Path, resume: bool = False):
         self.cfg, self.out = cfg, Path(out)
