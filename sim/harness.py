@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from sim.controller import Controller, Observation, Privileged
-from sim.physics import PhysicsVariation, apply_variation
+from sim.physics import PAPER_NOISE_1SIGMA, PhysicsVariation, apply_variation
 from sim.pushes import PushApplier, PushSpec, foot_in_contact
 from sim.robot import RobotIndex, load_model, reset_to_nominal, set_leg_actuation
 from sim.rotations import cos_tilt
@@ -102,7 +102,9 @@ class EpisodeConfig:
         k = self.physics.sensor_noise_scale
         if self.sensor_noise is not None or not k:
             return self.sensor_noise
-        return SensorNoise(q_rad=0.03 * k, qd_radps=0.6 * k, gyro_radps=0.06 * k, quat=0.018 * k)
+        sigma = PAPER_NOISE_1SIGMA
+        return SensorNoise(q_rad=sigma["q_rad"] * k, qd_radps=sigma["qd_radps"] * k,
+                           gyro_radps=sigma["ang_vel_radps"] * k, quat=sigma["euler_rad"] * k)
 
 
 @dataclass

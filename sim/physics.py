@@ -15,6 +15,10 @@ import numpy as np
 
 from sim.robot import RobotIndex
 
+PAPER_NOISE_1SIGMA = {"q_rad": 0.03, "qd_radps": 0.6, "ang_vel_radps": 0.06, "euler_rad": 0.018}
+"""Observation noise of the ECO paper's randomization table (Gaussian, 1 sigma); the training
+environment's defaults and sensor_noise_scale = 1 both read it."""
+
 INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4,
                "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
 
@@ -48,8 +52,8 @@ class PhysicsVariation:
     sensor_latency_s: float = 0.0
     """Age of the state the controller observes [s] (rounded to physics steps)."""
     sensor_noise_scale: float = 0.0
-    """Observation noise as a multiple of the training noise (1 sigma: 0.03 rad joint angle,
-    0.6 rad/s joint velocity, 0.06 rad/s gyro, 0.018 quaternion components)."""
+    """Observation noise as a multiple of PAPER_NOISE_1SIGMA (joint angle, joint velocity,
+    gyro; the Euler sigma is added to each quaternion component)."""
     timestep_s: float | None = None
     """Physics time step [s] (None: the harness's 0.001)."""
     integrator: str | None = None

@@ -23,6 +23,7 @@ from controllers.eco_policy import rewards as R
 from controllers.eco_policy import spec
 from controllers.eco_policy.curriculum import Assist, assist_wrench
 from sim.harness import FallCriteria, fall_flags
+from sim.physics import PAPER_NOISE_1SIGMA
 from sim.rotations import cos_tilt, euler_xyz, quat_from_euler_xyz, rotate, rotate_inverse
 from sim.robot import (
     KD_LEG, KP_LEG, LEG_JOINT_KINDS, NOMINAL_ARM_Q, NOMINAL_LEG_Q, RobotIndex, load_model, nominal_qpos,
@@ -85,10 +86,10 @@ class Perturbations:
 class ObsNoise:
     """Gaussian (1 sigma) observation noise (paper's table) and a per-episode roll/pitch bias."""
 
-    q_rad: float = 0.03
-    qd_radps: float = 0.6
-    ang_vel_radps: float = 0.06
-    euler_rad: float = 0.018
+    q_rad: float = PAPER_NOISE_1SIGMA["q_rad"]
+    qd_radps: float = PAPER_NOISE_1SIGMA["qd_radps"]
+    ang_vel_radps: float = PAPER_NOISE_1SIGMA["ang_vel_radps"]
+    euler_rad: float = PAPER_NOISE_1SIGMA["euler_rad"]
     euler_bias_rad: float = 0.1
 
     @staticmethod
