@@ -159,3 +159,14 @@ def test_resume_can_start_an_energy_phase_and_records_it(tmp_path):
     assert train_main(["--resume", str(eco), "--iterations", "4", "--energy-schedule", "240,48,1,3", "--no-progress"]) == 0
     assert [float(r["energy_limit_w"]) for r in rows(eco / "progress.csv")][1:] == pytest.approx([10.0, 6.0, 2.0])
     assert json.loads((eco / "phases.json").read_text())[0]["energy_limit_schedule"] == [10.0, 2.0, 1, 3]
+
+
+def test_bench_prints_every_layer_and_the_machine_readable_last_line(capsys):
+    import re
+
+    from controllers.eco_policy.bench import main as bench_main
+
+    bench_main(["--num-envs", "8", "--seconds", "0.05", "--iterations", "1", "--threads", "1"])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert any("physics ceiling" in ln for ln in lines) and any("one iteration:" in ln for ln in lines)
+    assert re.fullmatch(r"whole loop 2 ms: \d+ policy steps/s, ratio \d+\.\d+ of the physics ceiling", lines[-1])

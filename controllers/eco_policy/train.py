@@ -507,7 +507,8 @@ def _numbers(count: int):
 _pair = _numbers(2)
 
 
-def main(argv=None) -> int:
+def make_parser() -> argparse.ArgumentParser:
+    """The training command line (its defaults are the recipe; see build_config)."""
     p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.train", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--algo", choices=ALGORITHMS, default="eco")
@@ -590,7 +591,11 @@ def main(argv=None) -> int:
     p.add_argument("--resume", default=None, help="continue the run in this folder")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--threads", type=int, default=2, help="CPU threads for physics and for torch")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv=None) -> int:
+    args = make_parser().parse_args(argv)
     torch.set_num_threads(args.threads)
 
     if args.resume:
