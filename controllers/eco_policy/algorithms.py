@@ -72,10 +72,11 @@ class AlgoConfig:
     p3o_kappa: float = 1.0
     ipo_kappa: tuple = (10.0, 1.0)  # (energy, mirror)
     ipo_max_penalty: float = 100.0
-    init_std: float = 1.0
+    init_std: float = 0.5
     learn_std: bool = True
-    actor_hidden: tuple = (512, 256, 128)
-    critic_hidden: tuple = (768, 256, 128)
+    actor_hidden: tuple = (256, 128, 64)
+    critic_hidden: tuple = (512, 256, 128)
+    """The recipe's sizes (the trainer's CLI reads these defaults); the paper's are 512-256-128 / 768-256-128."""
 
     def __post_init__(self):
         if self.algo not in ALGORITHMS:

@@ -525,16 +525,22 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--energy-coef", type=float, default=None,
                    help=f"PPO baseline: energy penalty mu_e (reward -mu_e * W; default {DEFAULT_ENERGY_COEF:g}; "
                         "also at --resume, a recorded phase change)")
-    p.add_argument("--num-envs", type=int, default=1024)
-    p.add_argument("--steps-per-env", type=int, default=24)
+    p.add_argument("--num-envs", type=int, default=EnvConfig.num_envs,
+                   help="parallel environments")
+    p.add_argument("--steps-per-env", type=int, default=TrainConfig.steps_per_env,
+                   help="policy steps per environment per iteration")
     p.add_argument("--iterations", type=int, default=1500, help="total iterations (also when resuming)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--physics-dt", type=float, default=0.002, help="physics step [s] (1 ms in the paper)")
-    p.add_argument("--learning-rate", type=float, default=1e-3)
-    p.add_argument("--lambda-lr", type=float, default=1e-3)
-    p.add_argument("--init-std", type=float, default=0.5)
-    p.add_argument("--actor-hidden", type=int, nargs="+", default=[256, 128, 64])
-    p.add_argument("--critic-hidden", type=int, nargs="+", default=[512, 256, 128])
+    algo = AlgoConfig()
+    p.add_argument("--learning-rate", type=float, default=algo.learning_rate, help="Adam learning rate")
+    p.add_argument("--lambda-lr", type=float, default=algo.lambda_lr,
+                   help="Adam learning rate of ECO's Lagrange multipliers")
+    p.add_argument("--init-std", type=float, default=algo.init_std, help="initial action std")
+    p.add_argument("--actor-hidden", type=int, nargs="+", default=list(algo.actor_hidden),
+                   help="actor hidden layer sizes")
+    p.add_argument("--critic-hidden", type=int, nargs="+", default=list(algo.critic_hidden),
+                   help="critic hidden layer sizes")
     p.add_argument("--cost-critic", action="store_true", help="learn a cost value function instead of Monte Carlo")
     p.add_argument("--reward-set", default="authors", choices=("paper", "authors"),
                    help="the ECO authors' (Humanoid-Gym style, with low-speed and hard-tracking terms) or the paper's "
