@@ -33,7 +33,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from evaluation.trials import (
-    controller_fingerprint, default_jobs, digest, load_records, worker_context, write_json_atomic, write_text_atomic,
+    default_jobs, digest, load_records, worker_context, write_json_atomic, write_text_atomic,
 )
 
 DIRECTIONS_DEG = tuple(range(0, 360, 45))
@@ -228,8 +228,7 @@ def execute(tasks: list[PushTask], *, executor: str, jobs: int, ray_address: str
 
 
 def main(argv=None) -> int:
-    from controllers import registry
-    from evaluation.compare import UsageError, check_out_dir, current_fingerprints, summary_records
+    from evaluation.compare import UsageError, check_out_dir, current_fingerprints, parse_controllers, summary_records
 
     p = argparse.ArgumentParser(prog="python -m evaluation.push", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -252,15 +251,10 @@ def main(argv=None) -> int:
         print(f"error: {msg}", file=sys.stderr)
         return 2
 
-    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    if not names:
-        return fail("--controllers is empty; give names such as --controllers mpc,eco")
-    fingerprints = {}
-    for name in names:
-        try:
-            fingerprints[name] = controller_fingerprint(name, registry.resolve(name))
-        except registry.ControllerError as exc:
-            return fail(f"{exc} (fix --controllers)")
+    try:
+        names, fingerprints = parse_controllers(args.controllers)
+    except UsageError as exc:
+        return fail(str(exc))
     try:
         durations = [float(x) for x in args.durations.split(",") if x.strip()]
         directions = tuple(float(x) for x in args.directions.split(",") if x.strip())

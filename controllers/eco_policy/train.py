@@ -465,31 +465,41 @@ def build_config(args) -> TrainConfig:
     start_weight = args.start_weight if args.start_weight is not None else (0.0 if args.init_from else
                                                                            C.Curriculum.start_weight)
     curriculum = dataclasses.replace(C.Curriculum(enabled=not args.no_curriculum, start_weight=start_weight),
-                                     **gate_overrides(args))
+                                     **flag_overrides(args, GATE_FLAGS))
     schedule = energy_schedule_w(args.energy_schedule, episode_s)
     return TrainConfig(env=env, algo=algo, iterations=args.iterations, steps_per_env=args.steps_per_env, seed=args.seed,
                        save_every=args.save_every, reference_fade=tuple(args.reference_fade), curriculum=curriculum,
                        init_from=str(Path(args.init_from).resolve()) if args.init_from else "",
                        critic_warmup_iterations=args.critic_warmup, bc_weight=args.bc_weight,
                        bc_until_iteration=args.bc_until, freeze_obs_norm=bool(args.init_from),
-                       energy_limit_schedule=schedule, robust_ramp=C.RobustRamp(**ramp_overrides(args)))
+                       energy_limit_schedule=schedule, robust_ramp=C.RobustRamp(**flag_overrides(args, RAMP_FLAGS)))
 
 
-GATE_FLAGS = {"fade_step": "step", "gate_fall_s": "min_time_between_falls_s", "gate_contact": "min_contact_number",
-              "gate_speed_ratio": "min_speed_ratio"}
+GATE_FLAGS = {  # flag: (Curriculum field, help)
+    "fade_step": ("step", "decrease of w per iteration that passes the gate"),
+    "gate_fall_s": ("min_time_between_falls_s", "gate: minimum mean time between falls [s]"),
+    "gate_contact": ("min_contact_number", "gate: minimum foot-contact-number term"),
+    "gate_speed_ratio": ("min_speed_ratio", "gate: minimum mean forward speed / mean commanded speed"),
+}
+RAMP_FLAGS = {  # flag: (RobustRamp field, help)
+    "robust_start": ("start_scale", "robustness scale r when the --robust phase begins (1 = all at once)"),
+    "robust_step": ("step", "increase of r per iteration that passes the robustness gate"),
+    "robust_gate_fall_s": ("min_time_between_falls_s", "robustness gate: minimum mean time between falls [s]"),
+    "robust_gate_speed_ratio": ("min_speed_ratio", "robustness gate: minimum mean forward speed / mean commanded speed"),
+}
 
 
-RAMP_FLAGS = {"robust_start": "start_scale", "robust_step": "step", "robust_gate_fall_s": "min_time_between_falls_s",
-              "robust_gate_speed_ratio": "min_speed_ratio"}
+def add_override_flags(p: argparse.ArgumentParser, flags: dict, defaults) -> None:
+    """Optional float flags that override fields of a config dataclass (None = keep its value);
+    they apply to a fresh run and, as a recorded phase change, at --resume."""
+    for flag, (field, what) in flags.items():
+        p.add_argument("--" + flag.replace("_", "-"), type=float, default=None,
+                       help=f"{what} (default {getattr(defaults, field):g}; also at --resume)")
 
 
-def ramp_overrides(args) -> dict:
-    return {field: getattr(args, flag) for flag, field in RAMP_FLAGS.items() if getattr(args, flag) is not None}
-
-
-def gate_overrides(args) -> dict:
-    """Curriculum fields given on the command line (a fresh run, or a phase change at --resume)."""
-    return {field: getattr(args, flag) for flag, field in GATE_FLAGS.items() if getattr(args, flag) is not None}
+def flag_overrides(args, flags: dict) -> dict:
+    """Config fields given on the command line, by field name."""
+    return {field: getattr(args, flag) for flag, (field, _) in flags.items() if getattr(args, flag) is not None}
 
 
 def _numbers(count: int):
@@ -551,16 +561,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--start-weight", type=float, default=None,
                    help=f"curriculum weight w at the start: assist = clip(w-1,0,1), reference = clip(w,0,1) "
                         f"(default {C.Curriculum.start_weight:g}, 0 with --init-from)")
-    c = C.Curriculum
-    p.add_argument("--fade-step", type=float, default=None,
-                   help=f"decrease of w per iteration that passes the gate (default {c.step:g})")
-    p.add_argument("--gate-fall-s", type=float, default=None,
-                   help=f"gate: minimum mean time between falls [s] (default {c.min_time_between_falls_s:g})")
-    p.add_argument("--gate-contact", type=float, default=None,
-                   help=f"gate: minimum foot-contact-number term (default {c.min_contact_number:g})")
-    p.add_argument("--gate-speed-ratio", type=float, default=None,
-                   help=f"gate: minimum mean forward speed / mean commanded speed (default {c.min_speed_ratio:g}); "
-                        "the gate flags also apply at --resume (a recorded phase change)")
+    add_override_flags(p, GATE_FLAGS, C.Curriculum())
     p.add_argument("--assist-kp", type=float, default=C.Assist.kp_nm_per_rad, help="assist torque stiffness [Nm/rad] at full assist")
     p.add_argument("--assist-kd", type=float, default=C.Assist.kd_nms_per_rad, help="assist torque damping [Nms/rad] at full assist")
     p.add_argument("--assist-velocity-gain", type=float, default=C.Assist.velocity_gain_per_s,
@@ -582,16 +583,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--robust", action="store_true",
                    help="the paper's domain randomization, observation noise and training pushes (the final phase; "
                         "with --resume: switched on from here on)")
-    r = C.RobustRamp()
-    p.add_argument("--robust-start", type=float, default=None,
-                   help=f"robustness scale r when the --robust phase begins (1 = all at once; default {r.start_scale:g})")
-    p.add_argument("--robust-step", type=float, default=None,
-                   help=f"increase of r per iteration that passes the robustness gate (default {r.step:g})")
-    p.add_argument("--robust-gate-fall-s", type=float, default=None,
-                   help=f"robustness gate: minimum mean time between falls [s] (default {r.min_time_between_falls_s:g})")
-    p.add_argument("--robust-gate-speed-ratio", type=float, default=None,
-                   help=f"robustness gate: minimum mean forward speed / mean commanded speed (default "
-                        f"{r.min_speed_ratio:g}); the --robust-* flags also apply at --resume (a recorded phase change)")
+    add_override_flags(p, RAMP_FLAGS, C.RobustRamp())
     p.add_argument("--save-every", type=int, default=25)
     p.add_argument("--out", default=None, help="run folder (default runs/<algo>-<timestamp>)")
     p.add_argument("--resume", default=None, help="continue the run in this folder")
@@ -615,7 +607,7 @@ def main(argv=None) -> int:
         ramp = cfg.robust_ramp
         if args.robust and not robustness_on(cfg.env):
             env, changes["robust"], ramp = robust_env(env, True), True, C.RobustRamp()
-        ramp_changes = {k: v for k, v in ramp_overrides(args).items() if getattr(ramp, k) != v}
+        ramp_changes = {k: v for k, v in flag_overrides(args, RAMP_FLAGS).items() if getattr(ramp, k) != v}
         if ramp_changes or changes.get("robust"):
             ramp = dataclasses.replace(ramp, **ramp_changes)
             changes["robust_ramp"] = dataclasses.asdict(ramp)
@@ -634,7 +626,7 @@ def main(argv=None) -> int:
         if args.energy_schedule is not None:
             schedule = energy_schedule_w(args.energy_schedule, env.episode_length_s)
             changes["energy_limit_schedule"] = schedule
-        gates = {k: v for k, v in gate_overrides(args).items() if getattr(cfg.curriculum, k) != v}
+        gates = {k: v for k, v in flag_overrides(args, GATE_FLAGS).items() if getattr(cfg.curriculum, k) != v}
         if gates:
             changes.update(gates)
         cfg = dataclasses.replace(cfg, iterations=args.iterations, env=env, robust_ramp=ramp, algo=algo,
