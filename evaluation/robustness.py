@@ -76,7 +76,6 @@ def parse_args(argv=None) -> argparse.Namespace:
         args.conditions = conditions(variations, args.grid)
     except (ValueError, TypeError) as exc:
         raise UsageError(str(exc))
-    args.varied = [name for name, _ in variations]
     args.controller_names, args.fingerprints = parse_controllers(args.controllers)
     if not math.isfinite(args.speed) or abs(args.speed) > 1.0:
         raise UsageError(f"--speed must be a finite speed within +-1 m/s, got {args.speed}")
@@ -130,8 +129,8 @@ def heatmaps(rows: list[dict], controllers: list[str], out: Path) -> list[Path]:
         data = np.array([[r["falls"] / max(r["runs"], 1), abs(r["speed_error_pct"]) / 100 if math.isfinite(r["speed_error_pct"])
                           else math.nan] for r in mine])
         fig, ax = plt.subplots(figsize=(5.5, 0.45 * len(mine) + 1.4))
-        im = ax.imshow(np.nan_to_num(data, nan=1.0), cmap="Reds", vmin=0, vmax=1, aspect="auto")
-        shade = np.nan_to_num(data, nan=1.0)
+        shade = np.nan_to_num(data, nan=1.0)  # a condition with every run fallen: no speed, full colour
+        im = ax.imshow(shade, cmap="Reds", vmin=0, vmax=1, aspect="auto")
         for i, r in enumerate(mine):
             ink = lambda j: "white" if shade[i, j] > 0.6 else "black"
             ax.text(0, i, f"{r['falls']}/{r['runs']}", ha="center", va="center", fontsize=8, color=ink(0))

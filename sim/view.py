@@ -119,10 +119,11 @@ def playback_frames(model: mujoco.MjModel, qpos: np.ndarray, t: np.ndarray, fps:
     data = mujoco.MjData(model)
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.001
     stride = max(1, int(round(1.0 / (fps * dt))))
+    follow = base_body(model)
     for i in range(0, len(t), stride):
         data.qpos[:] = qpos[i]
         mujoco.mj_kinematics(model, data)
-        yield float(t[i]), body_transforms(model, data, follow_body=base_body(model))
+        yield float(t[i]), body_transforms(model, data, follow_body=follow)
 
 
 def base_body(model: mujoco.MjModel) -> int:

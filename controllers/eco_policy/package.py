@@ -26,6 +26,7 @@ from evaluation.curves import plot_runs, read_progress
 def milestones(progress: dict[str, list[float]], episode_length_s: float) -> list[tuple[str, int]]:
     """(what, row index) of the training-wheels milestones reached in a progress log."""
     rows = range(len(progress.get("iteration", [])))
+    robust = progress.get("robust_scale", [0.0] * len(rows))  # absent in runs without the ramp
     found = []
     tests = (
         ("assist fully faded (w = 1)", lambda i: progress["assist_scale"][i] == 0),
@@ -34,9 +35,8 @@ def milestones(progress: dict[str, list[float]], episode_length_s: float) -> lis
         ("walking milestone: w = 0 and full-length episodes",
          lambda i: progress["reference_scale"][i] == 0 and progress["assist_scale"][i] == 0
          and progress["episode_length_s"][i] >= 0.95 * episode_length_s),
-        ("robustness ramp started (r > 0)", lambda i: progress.get("robust_scale", [0] * len(rows))[i] > 0),
-        ("randomization, noise and pushes at full scale (r = 1)",
-         lambda i: progress.get("robust_scale", [0] * len(rows))[i] >= 1),
+        ("robustness ramp started (r > 0)", lambda i: robust[i] > 0),
+        ("randomization, noise and pushes at full scale (r = 1)", lambda i: robust[i] >= 1),
     )
     if "assist_scale" not in progress:
         return found
@@ -59,11 +59,16 @@ def model_card_phases(progress: dict, cfg: dict, phases: list[dict]) -> list[str
     return lines + [""]
 
 
+def checkpoint_source(run: Path, snapshot: int | None) -> Path:
+    """The run's last checkpoint, or its snapshot of iteration ``snapshot``."""
+    return run / "checkpoint.pt" if snapshot is None else run / "snapshots" / f"it{snapshot:05d}.pt"
+
+
 def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_resume: bool = False,
             snapshot: int | None = None) -> Path:
     """``snapshot``: package snapshots/itNNNNN.pt of the run instead of its last checkpoint."""
     run = Path(run)
-    source = run / "checkpoint.pt" if snapshot is None else run / "snapshots" / f"it{snapshot:05d}.pt"
+    source = checkpoint_source(run, snapshot)
     load_checkpoint(source)  # refuse to package a broken checkpoint
     dest = CHECKPOINT_DIR / name / tag
     dest.mkdir(parents=True, exist_ok=True)
@@ -121,8 +126,7 @@ def main(argv=None) -> int:
     p.add_argument("--snapshot", type=int, default=None,
                    help="package the run's snapshots/itNNNNN.pt of this iteration instead of its last checkpoint")
     args = p.parse_args(argv)
-    source = (Path(args.run) / "checkpoint.pt" if args.snapshot is None
-              else Path(args.run) / "snapshots" / f"it{args.snapshot:05d}.pt")
+    source = checkpoint_source(Path(args.run), args.snapshot)
     if not source.exists():
         print(f"error: {source} not found", file=sys.stderr)
         return 2
