@@ -1,15 +1,48 @@
-"""Name -> controller factory. Built-ins register here; later packages and users extend it."""
+"""Name -> controller, in one table.
+
+A controller is named by one of: a built-in name (:data:`BUILTINS`, ``name -> "module:attr"``
+of its factory, imported on first use so that start-up stays light); the name of a folder of
+learned checkpoints under ``controllers/eco_policy/checkpoints/`` (found once, at import);
+``package.module:Factory`` (a user's controller class, nothing to register); or
+``NAME=CHECKPOINT`` (a learned controller on another checkpoint file). ``register`` adds a
+factory at run time (tests, notebooks).
+"""
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 from typing import Callable
 
 from sim.controller import Controller
 
+BUILTINS: dict[str, str] = {
+    "stand": "controllers.basic:StandController",
+    "zero": "controllers.basic:ZeroTorqueController",
+    "mpc": "controllers.mpc.controller:MpcController",
+    "wbc_balance": "controllers.wbc.balance:WbcBalanceController",
+    "policy": "controllers.eco_policy.policy:PolicyController",
+}
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "eco_policy" / "checkpoints"
+"""One folder per learned controller name (its checkpoints in versioned sub-folders)."""
+LEARNED_FACTORY = "controllers.eco_policy.policy:factory"
+"""``factory(name)`` -> the factory of the learned controller ``name``."""
+
+
+def _learned_names() -> frozenset[str]:
+    """``ppo`` and ``eco`` (a clear error if their checkpoint is missing) and every checkpoint folder."""
+    found = {p.name for p in CHECKPOINT_DIR.iterdir() if p.is_dir() and any(p.glob("**/checkpoint.pt"))} \
+        if CHECKPOINT_DIR.is_dir() else set()
+    return frozenset({"ppo", "eco"} | found)
+
+
+LEARNED = _learned_names()
 _FACTORIES: dict[str, Callable[..., Controller]] = {}
-_LAZY: dict[str, str] = {}
-"""Names whose factory lives in a module imported on first use (keeps start-up light)."""
+
+
+def _attr(path: str):
+    module, attr = path.split(":", 1)
+    return getattr(importlib.import_module(module), attr)
 
 
 class UnknownControllerError(KeyError):
@@ -24,13 +57,8 @@ def register(name: str, factory: Callable[..., Controller], *, overwrite: bool =
     _FACTORIES[name] = factory
 
 
-def register_lazy(name: str, module: str) -> None:
-    """``module`` registers ``name`` when imported."""
-    _LAZY[name] = module
-
-
 def available() -> list[str]:
-    return sorted(set(_FACTORIES) | set(_LAZY))
+    return sorted(set(_FACTORIES) | set(BUILTINS) | LEARNED)
 
 
 def is_known(name: str) -> bool:
@@ -39,28 +67,26 @@ def is_known(name: str) -> bool:
     if "=" in name:
         base, path = name.split("=", 1)
         return bool(path) and is_known(base)
-    return name in _FACTORIES or name in _LAZY or (":" in name and all(name.split(":", 1)))
+    return name in available() or (":" in name and all(name.split(":", 1)))
 
 
 def make(name: str, **kwargs) -> Controller:
     if "=" in name:  # e.g. "ppo=runs/ppo/checkpoint.pt"
         base, path = name.split("=", 1)
         return make(base, checkpoint=path, **kwargs)
-    if ":" in name and name not in _FACTORIES:
-        import importlib
-
-        module, attr = name.split(":", 1)
+    if name in _FACTORIES:
+        return _FACTORIES[name](**kwargs)
+    if name in BUILTINS:
+        return _attr(BUILTINS[name])(**kwargs)
+    if name in LEARNED:
+        return _attr(LEARNED_FACTORY)(name)(**kwargs)
+    if ":" in name:
         try:
-            return getattr(importlib.import_module(module), attr)(**kwargs)
+            factory = _attr(name)
         except (ImportError, AttributeError) as exc:
             raise UnknownControllerError(f"cannot load controller {name!r}: {exc}") from None
-    if name not in _FACTORIES and name in _LAZY:
-        import importlib
-
-        importlib.import_module(_LAZY[name])
-    if name not in _FACTORIES:
-        raise UnknownControllerError(f"unknown controller {name!r}; available: {', '.join(available())}")
-    return _FACTORIES[name](**kwargs)
+        return factory(**kwargs)
+    raise UnknownControllerError(f"unknown controller {name!r}; available: {', '.join(available())}")
 
 
 class ControllerError(ValueError):
@@ -86,22 +112,3 @@ def resolve(name: str, **kwargs) -> Controller:
         raise ControllerError(f"{name!r} made a {type(controller).__name__}, not a controller "
                               f"(missing {', '.join(missing)}; see sim/controller.py)")
     return controller
-
-
-def _register_builtins() -> None:
-    from controllers import basic
-
-    register("stand", basic.StandController)
-    register("zero", basic.ZeroTorqueController)
-    register_lazy("mpc", "controllers.mpc")
-    register_lazy("wbc_balance", "controllers.wbc")
-    for name in ("ppo", "eco", "policy"):
-        register_lazy(name, "controllers.eco_policy.policy")
-    checkpoints = Path(__file__).resolve().parent / "eco_policy" / "checkpoints"
-    if checkpoints.is_dir():
-        for folder in checkpoints.iterdir():
-            if folder.is_dir() and any(folder.glob("**/checkpoint.pt")):
-                register_lazy(folder.name, "controllers.eco_policy.policy")
-
-
-_register_builtins()

@@ -11,6 +11,8 @@ import math
 import sys
 from pathlib import Path
 
+from controllers.eco_policy.algorithms import AlgoConfig
+
 PANELS = (
     ("episode_length_s", "episode length [s]"),
     ("reward_per_step", "reward per step"),
@@ -72,7 +74,7 @@ def main(argv=None) -> int:
     if missing:
         print(f"error: no progress.csv in {', '.join(missing)}", file=sys.stderr)
         return 2
-    limits = {"energy_cost_w": args.energy_limit_w, "mirror_cost": 0.05} if args.energy_limit_w else {"mirror_cost": 0.05}
+    limits = {"energy_cost_w": args.energy_limit_w, "mirror_cost": AlgoConfig.mirror_limit} if args.energy_limit_w else {"mirror_cost": AlgoConfig.mirror_limit}
     print(plot_runs([Path(r) for r in args.runs], Path(args.out), limits))
     return 0
 

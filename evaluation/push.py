@@ -28,6 +28,7 @@ import math
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 
 from tqdm import tqdm
@@ -99,9 +100,17 @@ def survives(task: PushTask, snapshot, force_n: float, direction_deg: float) -> 
     return not result.fell and not result.failed
 
 
-def bisect(task: PushTask, snapshot, direction_deg: float) -> tuple[float, int]:
-    """(largest surviving force to task.resolution_n, trials run)."""
-    if survives(task, snapshot, task.max_force_n, direction_deg):
+def max_trials(task: PushTask) -> int:
+    """Upper bound of the bisection trials of one direction (the progress bar's unit)."""
+    return 1 + max(0, math.ceil(math.log2(task.max_force_n / task.resolution_n)))
+
+
+def bisect(task: PushTask, snapshot, direction_deg: float, on_trial=None) -> tuple[float, int]:
+    """(largest surviving force to task.resolution_n, trials run); ``on_trial()`` after each trial."""
+    tick = on_trial or (lambda: None)
+    survived = survives(task, snapshot, task.max_force_n, direction_deg)
+    tick()
+    if survived:
         return task.max_force_n, 1
     lo, hi, trials = 0.0, task.max_force_n, 1
     while hi - lo > task.resolution_n:
@@ -109,22 +118,25 @@ def bisect(task: PushTask, snapshot, direction_deg: float) -> tuple[float, int]:
         if mid <= lo:
             break
         trials += 1
-        if survives(task, snapshot, mid, direction_deg):
+        survived = survives(task, snapshot, mid, direction_deg)
+        tick()
+        if survived:
             lo = mid
         else:
             hi = mid
     return lo, trials
 
 
-def run_task(task: PushTask) -> dict:
-    """All directions of one (controller, duration, moment); errors become a record."""
+def run_task(task: PushTask, on_trial=None) -> dict:
+    """All directions of one (controller, duration, moment); errors become a record.
+    ``on_trial()`` runs after every bisection trial (the parent's progress bar)."""
     out = {"task": asdict(task), "key": task.key, "settings_key": task.settings_key, "controller": task.controller,
            "fingerprint": task.fingerprint, "thresholds_n": {}, "trials": 0, "error": None}
     try:
         snapshot = take_snapshot(task)
         out["push_time_s"] = snapshot.step * _config(task).timestep_s
         for direction in task.directions_deg:
-            force, trials = bisect(task, snapshot, direction)
+            force, trials = bisect(task, snapshot, direction, on_trial)
             out["thresholds_n"][str(direction)] = force
             out["trials"] += trials
     except Exception as exc:
@@ -200,7 +212,15 @@ def polar_plot(rows: list[dict], duration_s: float, path: Path, max_force_n: flo
 
 
 def execute(tasks: list[PushTask], *, executor: str, jobs: int, ray_address: str | None, on_result) -> None:
-    bar = tqdm(total=len(tasks), desc="push sweep", unit="task")
+    """Run the tasks; the bar counts bisection trials (a task's unused budget is added when it
+    ends), so that its ETA follows the work, not the few tasks."""
+    budget = {t.key: max_trials(t) * len(t.directions_deg) for t in tasks}
+    bar = tqdm(total=sum(budget.values()), desc="push sweep", unit="trial")
+
+    def finished(result: dict, trials_ticked: int) -> None:
+        bar.update(budget[result["key"]] - trials_ticked)
+        on_result(result)
+
     if executor == "ray":
         try:
             import ray
@@ -213,17 +233,34 @@ def execute(tasks: list[PushTask], *, executor: str, jobs: int, ray_address: str
             done, _ = ray.wait(list(pending), num_returns=1)
             for ref in done:
                 pending.pop(ref)
-                on_result(ray.get(ref))
-                bar.update()
+                finished(ray.get(ref), 0)
     elif jobs <= 1:
         for t in tasks:
-            on_result(run_task(t))
-            bar.update()
+            result = run_task(t, bar.update)
+            finished(result, min(result["trials"], budget[t.key]))
     else:
+        import queue
+        import threading
+
+        manager = worker_context().Manager()
+        progress, stop = manager.Queue(), threading.Event()
+
+        def drain():
+            while not stop.is_set():
+                try:
+                    bar.update(progress.get(timeout=0.2))
+                except queue.Empty:
+                    pass
+
+        reader = threading.Thread(target=drain, daemon=True)
+        reader.start()
         with ProcessPoolExecutor(max_workers=jobs, mp_context=worker_context()) as pool:
-            for fut in as_completed([pool.submit(run_task, t) for t in tasks]):
-                on_result(fut.result())
-                bar.update()
+            for fut in as_completed([pool.submit(run_task, t, partial(progress.put, 1)) for t in tasks]):
+                result = fut.result()
+                finished(result, min(result["trials"], budget[result["key"]]))
+        stop.set()
+        reader.join()
+        manager.shutdown()
     bar.close()
 
 

@@ -5,6 +5,7 @@
     python -m evaluation.studies plan threshold --thresholds 20,40,60,80,100 ...
     python -m evaluation.studies plan lambda-lr --lrs 1e-3,1e-2,1e-1 ...
     python -m evaluation.studies plot runs/studies --out figures/
+    python -m evaluation.studies runs eco=RUN_DIR ppo=RUN_DIR --out eco_vs_ppo.png
 
 ``plan`` prints one training command per run (folder ``<logdir>/<study>/<label>/seed<k>``)
 and with ``--run`` executes them (``--jobs`` at a time, or on Ray with ``--executor ray``);
@@ -17,19 +18,25 @@ the threshold. Missing runs are skipped with a note.
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import subprocess
 import sys
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from controllers.eco_policy.algorithms import AlgoConfig
+from controllers.eco_policy.env import EnvConfig
 from evaluation.curves import read_progress
 
+MIRROR_LIMIT = AlgoConfig.mirror_limit
+EPISODE_S = EnvConfig.episode_length_s
 STUDIES = ("algorithms", "energy-coef", "threshold", "lambda-lr")
 CURVES = (("reward_per_step", "reward per step"), ("episode_length_s", "episode length [s]"),
-          ("energy_cost_w", "energy cost [W]"), ("mirror_cost", "mirror cost"))
+          ("energy_cost_w", "energy cost [W]"), ("mirror_cost", "mirror cost"), ("lambda_energy", "λ energy"))
 
 
 def plan(study: str, args) -> list[tuple[Path, list[str]]]:
@@ -73,11 +80,20 @@ def run_planned(runs, jobs: int, executor: str) -> None:
         list(pool.map(_train, [argv for _, argv in todo]))
 
 
+def read_run(run: Path) -> dict:
+    """A run's progress; a PPO run's logged energy_limit_w (unused: PPO has a penalty) left out."""
+    progress = read_progress(run)
+    config = Path(run) / "config.json"
+    if config.exists() and json.loads(config.read_text())["algo"]["algo"] == "ppo":
+        progress.pop("energy_limit_w", None)
+    return progress
+
+
 def collect(study_dir: Path) -> dict[str, list[dict]]:
     """label -> list of progress dicts (one per seed that has logged anything)."""
     out = {}
     for label_dir in sorted(p for p in study_dir.iterdir() if p.is_dir()):
-        runs = [read_progress(s) for s in sorted(label_dir.iterdir()) if (s / "progress.csv").exists()]
+        runs = [read_run(s) for s in sorted(label_dir.iterdir()) if (s / "progress.csv").exists()]
         runs = [r for r in runs if r]
         if runs:
             out[label_dir.name] = runs
@@ -88,7 +104,46 @@ def mean_std(runs: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.nda
     n = min(len(r["iteration"]) for r in runs)
     x = np.array(runs[0]["iteration"][:n])
     ys = np.array([r[key][:n] for r in runs], dtype=float)
-    return x, np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
+    with warnings.catch_warnings():  # iterations where no run logged a value (e.g. no episode ended) stay NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return x, np.nanmean(ys, axis=0), np.nanstd(ys, axis=0)
+
+
+def plot_curves(data: dict[str, list[dict]], title: str, path: Path) -> Path:
+    """The paper's training curves (reward, episode length, energy, mirror cost) and ECO's energy
+    multiplier as mean ± std
+    over the runs of each label; each label's energy threshold (if logged) dashed in its colour."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(CURVES), figsize=(4.2 * len(CURVES), 3.6))
+    for label, runs in data.items():
+        colour = None
+        for ax, (key, _) in zip(axes, CURVES):
+            if key not in runs[0]:
+                continue
+            x, m, s = mean_std(runs, key)
+            (line,) = ax.plot(x, m, label=f"{label} (n={len(runs)})", color=colour)
+            colour = line.get_color()
+            ax.fill_between(x, m - s, m + s, alpha=0.2, color=colour)
+            if key == "energy_cost_w" and "energy_limit_w" in runs[0]:
+                _, limit, _ = mean_std(runs, "energy_limit_w")
+                ax.plot(x, limit, "--", lw=1.0, color=colour, label=f"{label} threshold")
+            if key == "mirror_cost":
+                ax.axhline(MIRROR_LIMIT, color="k", ls=":", lw=0.8)
+    for ax, (_, name) in zip(axes, CURVES):
+        ax.set_title(name, fontsize=10)
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[2].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def plot_study(study_dir: Path, out: Path) -> list[Path]:
@@ -101,37 +156,19 @@ def plot_study(study_dir: Path, out: Path) -> list[Path]:
     if not data:
         print(f"note: {study_dir} has no runs with progress.csv; skipped")
         return []
-    paths = []
-    fig, axes = plt.subplots(1, len(CURVES), figsize=(4.2 * len(CURVES), 3.6))
-    for label, runs in data.items():
-        for ax, (key, title) in zip(axes, CURVES):
-            if key not in runs[0]:
-                continue
-            x, m, s = mean_std(runs, key)
-            ax.plot(x, m, label=f"{label} (n={len(runs)})")
-            ax.fill_between(x, m - s, m + s, alpha=0.2)
-    for ax, (_, title) in zip(axes, CURVES):
-        ax.set_title(title, fontsize=10)
-        ax.set_xlabel("iteration")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(f"study: {study_dir.name} (mean ± std over seeds)")
-    fig.tight_layout()
-    paths.append(out / f"study_{study_dir.name}.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths = [plot_curves(data, f"study: {study_dir.name} (mean ± std over seeds)", out / f"study_{study_dir.name}.png")]
 
     if study_dir.name == "threshold":
         labels = sorted(data, key=lambda l: float(l.strip("bJ")))
         thr = [float(l.strip("bJ")) for l in labels]
         final = lambda key: [np.nanmean([r[key][-1] for r in data[l]]) for l in labels]
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
-        a1.plot(thr, np.array(final("energy_cost_w")) * 24.0, "o-", label="measured")
+        a1.plot(thr, np.array(final("energy_cost_w")) * EPISODE_S, "o-", label="measured")
         a1.plot(thr, thr, "k--", lw=0.8, label="threshold")
         a1.set_xlabel("energy threshold b1 [J per 24 s]")
         a1.set_ylabel("final energy per 24 s [J]")
         a1.legend(fontsize=8)
-        a2.plot(thr, np.array(final("episode_length_s")) / 24.0, "o-")
+        a2.plot(thr, np.array(final("episode_length_s")) / EPISODE_S, "o-")
         a2.set_xlabel("energy threshold b1 [J per 24 s]")
         a2.set_ylabel("normalized episode length")
         for a in (a1, a2):
@@ -165,6 +202,10 @@ def main(argv=None) -> int:
     pl = sub.add_parser("plot", help="draw the figures of every study found under LOGDIR")
     pl.add_argument("logdir")
     pl.add_argument("--out", default=None, help="folder for the PNGs (default: LOGDIR)")
+    pr = sub.add_parser("runs", help="the training curves of named runs side by side (e.g. ECO against PPO)")
+    pr.add_argument("runs", nargs="+", metavar="LABEL=RUN_DIR", help="a label and a folder with progress.csv")
+    pr.add_argument("--out", required=True, help="PNG file")
+    pr.add_argument("--title", default="training curves", help="figure title")
     args = p.parse_args(argv)
 
     if args.cmd == "plan":
@@ -173,6 +214,16 @@ def main(argv=None) -> int:
             print("python -m controllers.eco_policy.train " + " ".join(shlex.quote(a) for a in train_argv))
         if args.run:
             run_planned(runs, args.jobs, args.executor)
+        return 0
+    if args.cmd == "runs":
+        data = {}
+        for item in args.runs:
+            label, sep, folder = item.partition("=")
+            if not sep or not (Path(folder) / "progress.csv").exists():
+                print(f"error: {item!r}: give LABEL=RUN_DIR with a progress.csv in RUN_DIR", file=sys.stderr)
+                return 2
+            data.setdefault(label, []).append(read_run(Path(folder)))
+        print(plot_curves(data, args.title, Path(args.out)))
         return 0
     logdir = Path(args.logdir)
     if not logdir.is_dir():

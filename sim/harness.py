@@ -64,6 +64,7 @@ class SensorNoise:
 @dataclass(frozen=True)
 class FallCriteria:
     min_base_height_m: float = 0.25
+    """A fall: the base below this height (m) ..."""
     max_tilt_rad: float = 1.0
     """Angle between the base z axis and the world vertical."""
 

@@ -19,7 +19,7 @@ def test_model_file_and_structure(model):
     assert model.njnt == 17 and model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
     names = [model.joint(j).name for j in range(1, model.njnt)]
     assert set(names) == set(LEG_JOINTS) | set(ARM_JOINTS)
-    # FACTS.md: the sum of the link masses of the public description
+    # the sum of the link masses of the BRUCE-OP public robot description
     assert model.body_subtreemass[0] == pytest.approx(4.646, abs=2e-3)
 
 

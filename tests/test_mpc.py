@@ -82,7 +82,7 @@ def test_mpc_steps_out_of_a_forward_push_at_liftoff():
 
 
 def test_hermite_segment_meets_its_end_conditions():
-    from controllers.mpc.controller import hermite
+    from controllers.mpc.swing import hermite
 
     p0, v0, p1, v1, T = 0.01, 0.0, 0.035, -0.1, 0.11
     assert np.allclose(hermite(p0, v0, p1, v1, T, 0.0)[:2], (p0, v0))

@@ -49,8 +49,10 @@ def test_trial_from_snapshot_equals_trial_from_scratch():
 def test_bisection_brackets_the_threshold():
     task = push.PushTask("tap_test", 0.1, "liftoff_left", 0.0, warmup_s=0.5, max_force_n=80.0, resolution_n=2.0)
     snap = push.take_snapshot(task)
-    force, trials = push.bisect(task, snap, 0.0)
-    assert 0.0 < force < 80.0 and trials <= 8
+    ticks = []
+    force, trials = push.bisect(task, snap, 0.0, on_trial=lambda: ticks.append(1))
+    assert 0.0 < force < 80.0 and trials <= push.max_trials(task) == 7
+    assert len(ticks) == trials  # the progress bar moves once per trial
     assert push.survives(task, snap, force, 0.0)
     assert not push.survives(task, snap, force + 2.0, 0.0)
 

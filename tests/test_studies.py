@@ -18,3 +18,18 @@ def test_plan_run_and_plot_small_studies(tmp_path, capsys):
     assert "skipped" in out
     for name in ("study_algorithms.png", "study_threshold.png", "study_threshold_search.png"):
         assert (tmp_path / "fig" / name).stat().st_size > 0
+    import json
+
+    for label, joules in (("b40J", 40.0), ("b80J", 80.0)):  # each run trained with its own threshold
+        cfg = json.loads((logdir / "threshold" / label / "seed0" / "config.json").read_text())
+        assert cfg["algo"]["energy_limit_w"] == joules / cfg["env"]["episode_length_s"]
+    data = studies.collect(logdir / "algorithms")
+    assert sorted(data) == ["eco", "ppo"] and len(data["eco"]) == 2
+    assert "energy_limit_w" not in data["ppo"][0] and "energy_limit_w" in data["eco"][0]  # PPO has a penalty
+    x, mean, std = studies.mean_std(data["eco"], "energy_cost_w")
+    assert list(x) == [1.0, 2.0] and (std >= 0).all()
+    eco_runs = [f"eco={logdir / 'algorithms' / 'eco' / f'seed{k}'}" for k in (0, 1)]
+    assert studies.main(["runs", *eco_runs, f"ppo={logdir / 'algorithms' / 'ppo' / 'seed0'}",
+                         "--out", str(tmp_path / "eco_vs_ppo.png")]) == 0
+    assert (tmp_path / "eco_vs_ppo.png").stat().st_size > 0
+    assert studies.main(["runs", "no-equals-sign", "--out", str(tmp_path / "x.png")]) == 2

@@ -120,6 +120,8 @@ def test_init_from_starts_the_actor_warms_the_critic_and_checks_the_spec(tmp_pat
                        "--energy-schedule", "240,60,1,3", "--out", str(out), *SMALL]) == 0
     log = rows(out / "progress.csv")
     assert [float(r["actor_frozen"]) for r in log] == [1.0, 0.0, 0.0]
+    lr = [float(r["learning_rate"]) for r in log]
+    assert lr[0] == 1e-3 and lr[1] < 1e-3  # the started actor learns from a small rate upwards, fresh moments
     assert [float(r["bc_weight"]) for r in log] == pytest.approx([1.0, 0.5, 0.0])
     assert [float(r["energy_limit_w"]) for r in log] == pytest.approx([10.0, 10.0, 6.25])
     assert [float(r["curriculum_weight"]) for r in log] == [0.0, 0.0, 0.0]  # no training wheels for a walker
@@ -145,6 +147,7 @@ def test_critic_warmup_keeps_the_actor(tmp_path):
     begin = torch.load(start / "checkpoint.pt", weights_only=False)["policy"]
     end = torch.load(out / "checkpoint.pt", weights_only=False)["policy"]
     assert all(torch.equal(begin[k], end[k]) for k in begin if k.startswith("actor."))
+    assert torch.equal(begin["log_std"], end["log_std"])  # without --init-std the start's own std carries over
 
 
 def test_resume_can_start_an_energy_phase_and_records_it(tmp_path):
@@ -170,3 +173,31 @@ def test_bench_prints_every_layer_and_the_machine_readable_last_line(capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     assert any("physics ceiling" in ln for ln in lines) and any("one iteration:" in ln for ln in lines)
     assert re.fullmatch(r"whole loop 2 ms: \d+ policy steps/s, ratio \d+\.\d+ of the physics ceiling", lines[-1])
+
+
+def test_every_config_field_is_a_flag_with_its_default_and_sets_the_config(tmp_path, capsys):
+    from controllers.eco_policy.config_fields import leaf_fields
+    from controllers.eco_policy.train import SET_BY_FLAGS, TrainConfig, make_parser
+
+    text = make_parser().format_help()
+    for name, default, doc in leaf_fields(TrainConfig()):
+        if name in SET_BY_FLAGS or isinstance(default, dict):
+            continue
+        flag = "--" + name.replace("_", "-")
+        assert flag in text, flag
+        assert doc, f"{name} has no docstring for its help text"
+    assert "(default: 2)" in text.split("--algo.num-epochs")[-1].split("--")[0]  # AlgoConfig.num_epochs
+    out = tmp_path / "run"
+    assert train_main(["--algo", "ppo", "--iterations", "1", "--no-curriculum", "--out", str(out), *SMALL,
+                       "--algo.num-epochs", "3", "--env.randomization.floor-friction", "0.5,1.5",
+                       "--env.perturbations.push-interval-s", "none"]) == 0
+    import json
+
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["algo"]["num_epochs"] == 3
+    assert cfg["env"]["randomization"]["floor_friction"] == [0.5, 1.5]
+    assert cfg["env"]["perturbations"]["push_interval_s"] is None
+    capsys.readouterr()
+    assert train_main(["--resume", str(out), "--iterations", "2", "--algo.num-epochs", "4"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "fixed at --resume" in err and len(err.splitlines()) == 1

@@ -1,5 +1,7 @@
+import copy
 import warnings
 
+import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -7,7 +9,7 @@ import pytest
 from controllers.wbc.balance import WbcBalanceController, arm_servo_torque
 from controllers.wbc.qp import N_POINTS, WbcConfig, WholeBodyQP
 from sim.harness import EpisodeConfig, run_episode
-from sim.pinocchio_model import build_pinocchio, q_from_mujoco
+from sim.pinocchio_model import build_pinocchio, q_from_mujoco, velocity_map
 from sim.robot import TORQUE_LIMIT_NM, RobotIndex, load_model, nominal_qpos
 
 warnings.filterwarnings("ignore")
@@ -61,6 +63,44 @@ def test_solution_satisfies_dynamics_and_bounds(setup, solver):
             if k % 2 == 0:
                 assert np.allclose(qp.J_points[k] @ sol.qdd + qp.Jdot_v_points[k], 0.0, atol=1e-6)
     assert solved >= 8
+
+
+def test_solution_satisfies_mujocos_own_inverse_dynamics(setup):
+    """MuJoCo's mj_inverse of the QP's accelerations gives the QP's torques plus its contact forces
+    (applied at MuJoCo's foot sites, through MuJoCo's Jacobians); the arms get their servo torque."""
+    mj, idx, robot = setup
+    model = copy.copy(mj)
+    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT  # the QP's forces stand in for the contacts
+    data = mujoco.MjData(model)
+    qp = WholeBodyQP(robot, idx.leg_dof, WbcConfig(), joint_damping=mj.dof_damping.copy())
+    rng = np.random.default_rng(4)
+    passive = np.setdiff1d(np.arange(mj.nv), idx.leg_dof)
+    arm_dof = np.setdiff1d(passive, np.arange(6))
+    checked = 0
+    for _ in range(8):
+        qpos, v = random_state(mj, idx, rng)
+        v[:3] = 0.0  # no base translation: MuJoCo's qacc is then T qdd exactly (no dT/dt v term)
+        qp.update(q_from_mujoco(qpos), v)
+        tasks = [qp.com_task(rng.normal(0, 0.5, 3), 100.0), qp.posture_task(idx.leg_dof, rng.normal(0, 1, 10), 0.1)]
+        t = velocity_map(qpos, mj.nv)
+        tau_ext = arm_servo_torque(mj, idx, qpos, t @ v, np.zeros(mj.nu))
+        sol = qp.solve(qp.build(tasks, np.ones(N_POINTS, dtype=bool), tau_ext), tau_ext)
+        if not sol.ok:
+            continue
+        data.qpos[:], data.qvel[:], data.qacc[:] = qpos, t @ v, t @ sol.qdd
+        mujoco.mj_inverse(model, data)
+        expected = tau_ext.copy()
+        expected[6:] += sol.tau
+        jac = np.zeros((3, mj.nv))
+        for site, force in zip(idx.foot_sites, sol.forces):
+            mujoco.mj_jacSite(model, data, jac, None, site)
+            expected += jac.T @ force
+        assert np.allclose(data.qfrc_inverse, expected, atol=1e-6, rtol=1e-6)
+        assert np.allclose(sol.tau[arm_dof - 6], 0.0)  # the QP does not drive the arms ...
+        assert np.allclose(data.qfrc_inverse[arm_dof], tau_ext[arm_dof], atol=1e-6)  # ... their servos do
+        assert np.abs(sol.tau).max() > 0.1  # the legs carry the robot: a real check, not zeros
+        checked += 1
+    assert checked >= 6
 
 
 def test_task_jacobians_match_finite_differences(setup):

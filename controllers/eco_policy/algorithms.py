@@ -43,40 +43,68 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_v
 @dataclass(frozen=True)
 class AlgoConfig:
     algo: str = "eco"
+    """ppo (energy penalty), eco (PPO-Lagrangian), p3o, ipo or crpo."""
     learning_rate: float = 1e-3
+    """Adam learning rate of actor and critic (the start value with the adaptive schedule)."""
     schedule: str = "adaptive"
     """"adaptive": lr x/÷ 1.5 to keep the KL near desired_kl (clamped to [1e-5, 1e-2]); "fixed"."""
     desired_kl: float = 0.01
+    """Target KL divergence per minibatch of the adaptive learning rate."""
     num_epochs: int = 2
+    """Passes over each iteration's batch."""
     num_minibatches: int = 4
-    clip: float = 0.2  # ratio clipped to [0.8, 1.2]
+    """Minibatches per pass."""
+    clip: float = 0.2
+    """PPO ratio clip: the ratio is clipped to [1 - clip, 1 + clip]."""
     value_clip: float = 0.2
+    """Clip of the value update around the old values."""
     value_coef: float = 1.0
+    """Weight of the value loss."""
     entropy_coef: float = 0.001
+    """Weight of the entropy bonus."""
     max_grad_norm: float = 1.0
+    """Gradient norm clip."""
     gamma: float = 0.994
+    """Reward discount."""
     lam: float = 0.95
+    """GAE lambda of the reward advantages."""
     cost_gamma: float = 0.90
+    """Discount of the energy cost returns."""
     cost_critic: bool = False
+    """Learn a cost value function (else Monte Carlo cost returns, as the paper)."""
     cost_lam: float = 0.95
+    """GAE lambda of the cost advantages with a cost critic."""
     normalize_advantages: bool = True
     """Standardize reward advantages (rsl_rl); cost advantages are only centred, in their
     own units (W), as in OmniSafe's PPO-Lagrangian."""
     energy_limit_w: float = 2.5
+    """Energy threshold b_E (W, mean per-step sum |tau qd|); 60 J per 24 s episode = 2.5 W."""
     mirror_limit: float = 0.05
+    """Mirror threshold b_M (the paper's 0.05)."""
     use_energy_constraint: bool = True
+    """Constrain (ECO, P3O, IPO, CRPO) the energy."""
     use_mirror: bool = True
+    """Constrain (ECO, P3O, IPO, CRPO) or penalize (PPO) the mirror cost."""
     lambda_lr: float = 1e-3
+    """Adam learning rate of ECO's Lagrange multipliers (the paper's 1e-3)."""
     lambda_init: float = 0.0
-    mirror_weight: float = 0.1  # PPO baseline's fixed mirror-loss weight
+    """Initial value of the multipliers."""
+    mirror_weight: float = 0.1
+    """PPO baseline's fixed mirror-loss weight (the paper's 0.1)."""
     p3o_kappa: float = 1.0
-    ipo_kappa: tuple = (10.0, 1.0)  # (energy, mirror)
+    """P3O penalty factor."""
+    ipo_kappa: tuple = (10.0, 1.0)
+    """IPO barrier factors (energy, mirror)."""
     ipo_max_penalty: float = 100.0
+    """IPO penalty cap near and beyond the constraint boundary."""
     init_std: float = 0.5
+    """Initial action standard deviation."""
     learn_std: bool = True
+    """The action std is a learned parameter."""
     actor_hidden: tuple = (256, 128, 64)
+    """Actor hidden layer sizes (the recipe's; the paper's 512-256-128)."""
     critic_hidden: tuple = (512, 256, 128)
-    """The recipe's sizes (the trainer's CLI reads these defaults); the paper's are 512-256-128 / 768-256-128."""
+    """Critic hidden layer sizes (the recipe's; the paper's 768-256-128)."""
 
     def __post_init__(self):
         if self.algo not in ALGORITHMS:
@@ -116,6 +144,17 @@ class ConstrainedPPO:
         self.multipliers_hold = False
         """True: ECO's multipliers keep their value (a trainer holds them while training wheels are on)."""
 
+    def restart_actor(self, learning_rate: float) -> None:
+        """Fresh Adam moments for the actor and its std, and a new learning rate: for an actor
+        started from a checkpoint, when it begins to learn. Its moments had only seen the zero
+        gradients of the critic warm-up, and a converged actor moved at the from-scratch rate
+        (1e-3 per weight per step) changed its action distribution by a KL of 10 in one iteration."""
+        for p in [*self.policy.actor.parameters(), self.policy.log_std]:
+            self.optimizer.state.pop(p, None)
+        self.learning_rate = learning_rate
+        for g in self.optimizer.param_groups:
+            g["lr"] = learning_rate
+
     # ------------------------------------------------------------ constraint bookkeeping
     def update_multipliers(self, energy_cost_w: float, mirror_cost: float) -> None:
         """Between iterations: ECO's Lagrange multipliers (Adam, projected to >= 0)."""
@@ -130,12 +169,6 @@ class ConstrainedPPO:
         with torch.no_grad():
             self.lambdas.clamp_(min=0.0)
             self.lambdas.mul_(active)
-
-    def mirror_loss(self, obs: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
-        if not self.cfg.use_mirror or self.mirror_obs is None:
-            return mean.new_zeros(())
-        mirrored = self.mirror_action(self.policy.action_mean(self.mirror_obs(obs)))
-        return ((mean.detach() - mirrored) ** 2).sum(-1).mean()
 
     def policy_loss(self, surr_reward, surr_energy, mirror, energy_cost_w, mirror_cost):
         """Combine the reward surrogate (to maximize), the energy-cost surrogate and the
@@ -202,20 +235,32 @@ class ConstrainedPPO:
         cadv = cadv - cadv.mean()
         size = adv.shape[0]
         mb = max(1, size // cfg.num_minibatches)
+        mirrored = cfg.use_mirror and self.mirror_obs is not None
+        with torch.no_grad():  # the normalizers do not change during the update: normalize (and mirror) once
+            actor_in = self.policy.obs_norm(batch.obs)
+            if mirrored:  # (2, B, obs): the states and their mirror images, one forward pass per minibatch
+                actor_in = torch.stack([actor_in, self.policy.obs_norm(self.mirror_obs(batch.obs))])
+            critic_in = self.policy.critic_norm(batch.critic_obs)
         stats = {k: 0.0 for k in ("loss_policy", "loss_value", "entropy", "approx_kl", "clip_fraction", "mirror_loss")}
         updates = 0
         for _ in range(cfg.num_epochs):
             perm = torch.randperm(size, generator=generator)
             for start in range(0, size - mb + 1, mb):
                 i = perm[start : start + mb]
-                dist = self.policy.distribution(batch.obs[i])
+                if mirrored:
+                    both = self.policy.actor(actor_in[:, i].reshape(2 * len(i), -1))
+                    mean, mean_of_mirror = both[: len(i)], both[len(i):]
+                    mirror = ((mean.detach() - self.mirror_action(mean_of_mirror)) ** 2).sum(-1).mean()
+                else:
+                    mean, mirror = self.policy.actor(actor_in[i]), actor_in.new_zeros(())
+                std = self.policy.log_std.exp().expand_as(mean)
+                dist = torch.distributions.Normal(mean, std, validate_args=False)
                 log_prob = dist.log_prob(batch.actions[i]).sum(-1)
                 log_ratio = log_prob - batch.log_prob[i]
                 ratio = log_ratio.exp()
                 clipped = ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip)
                 surr_r = torch.min(ratio * adv[i], clipped * adv[i]).mean()
                 surr_c = torch.max(ratio * cadv[i], clipped * cadv[i]).mean()
-                mirror = self.mirror_loss(batch.obs[i], dist.mean)
                 loss_pi = self.policy_loss(surr_r, surr_c, mirror, energy_cost_w, mirror_cost)
                 if bc_reference is not None and bc_weight > 0:
                     with torch.no_grad():
@@ -224,11 +269,11 @@ class ConstrainedPPO:
                 if actor_frozen:
                     loss_pi = loss_pi * 0.0
 
-                value = self.policy.value(batch.critic_obs[i])
+                value = self.policy.critic(critic_in[i]).squeeze(-1)
                 v_clipped = batch.values[i] + (value - batch.values[i]).clamp(-cfg.value_clip, cfg.value_clip)
                 loss_v = torch.max((value - batch.returns[i]) ** 2, (v_clipped - batch.returns[i]) ** 2).mean()
                 if batch.cost_returns is not None and len(self.policy.cost_critics):
-                    cost_value = self.policy.cost_values(batch.critic_obs[i])[0]
+                    cost_value = self.policy.cost_critics[0](critic_in[i]).squeeze(-1)
                     loss_v = loss_v + ((cost_value - batch.cost_returns[i]) ** 2).mean()
                 entropy = dist.entropy().sum(-1).mean()
                 loss = loss_pi + cfg.value_coef * loss_v - (0.0 if actor_frozen else cfg.entropy_coef) * entropy

@@ -50,7 +50,9 @@ class Assist:
     """Gains of the assist wrench on the base (world frame), at assist scale 1."""
 
     kp_nm_per_rad: float = 30.0
+    """Restoring torque stiffness against roll / pitch (Nm/rad)."""
     kd_nms_per_rad: float = 3.0
+    """Restoring torque damping (Nms/rad)."""
     velocity_gain_per_s: float = 4.0
     """Horizontal force mass * gain * (commanded - actual velocity) (N); 0: off. Without it,
     assisted robots of two seeds out of three learned to walk backwards or in place."""

@@ -2,7 +2,7 @@
 
 Same model file, same leg actuators (PD law and +-10.5 Nm clamp inside MuJoCo), same
 fall test as the harness (:func:`sim.harness.fall_flags`); policy at 100 Hz, physics at
-``physics_dt_s`` (1 ms as in the paper; 2 ms trains ~1.5x faster, see TRAINING_PROBE.md).
+``physics_dt_s`` (1 ms as in the paper; 2 ms trains ~1.5x faster, measured with this trainer on a 2-core CPU).
 Observations, rewards and costs are numpy over the env axis; no Python loop over envs
 except at resets (domain randomization of that env's model).
 
@@ -40,18 +40,27 @@ class Randomization:
     """The paper's domain randomization table; each term can be switched off (None)."""
 
     payload_kg: tuple | None = (-0.5, 0.5)
+    """Mass added to the base (kg)."""
     com_shift_m: tuple | None = (-0.05, 0.05)
+    """Shift of the base's centre of mass along x and y (m)."""
     floor_friction: tuple | None = (0.1, 2.0)
+    """Sliding friction coefficient of the floor."""
     restitution: tuple | None = (0.0, 0.5)
     """MuJoCo has soft contacts: modelled as contact damping ratio 1 - restitution."""
     motor_strength: tuple | None = (0.9, 1.1)
+    """Factor on the leg motors' torque."""
     joint_friction_nm: tuple | None = (0.02, 0.05)
     """The paper's "joint friction [0.02, 0.05]", read as friction loss in Nm."""
     armature_add: tuple | None = (0.0, 0.01)
+    """Armature added to the leg joints (kg m^2)."""
     action_delay_s: tuple | None = (0.0, 0.01)
+    """Delay of a new joint target (s), in whole physics steps."""
     kp_factor: tuple | None = (0.9, 1.1)
+    """Factor on the PD stiffness."""
     kd_factor: tuple | None = (0.9, 1.1)
+    """Factor on the PD damping."""
     init_euler_rad: float = 0.1
+    """Initial roll / pitch / yaw drawn from +-this (rad)."""
 
     @staticmethod
     def off() -> "Randomization":
@@ -70,12 +79,19 @@ class Perturbations:
     base velocity impulses every 4 s up to 0.2 m/s and 0.4 rad/s."""
 
     push_interval_s: float | None = 2.0
+    """Time between pushes (s); none: no pushes."""
     push_force_n: float = 100.0
+    """Largest push force per horizontal axis (N)."""
     push_torque_nm: float = 0.0
+    """Largest push torque per axis (Nm)."""
     push_duration_s: float = 0.001
+    """Push duration (s)."""
     impulse_interval_s: float | None = 4.0
+    """Time between base velocity impulses (s); none: no impulses."""
     impulse_lin_mps: float = 0.2
+    """Largest horizontal velocity change per axis of an impulse (m/s)."""
     impulse_ang_radps: float = 0.4
+    """Largest angular velocity change per axis of an impulse (rad/s)."""
 
     @staticmethod
     def off() -> "Perturbations":
@@ -87,10 +103,15 @@ class ObsNoise:
     """Gaussian (1 sigma) observation noise (paper's table) and a per-episode roll/pitch bias."""
 
     q_rad: float = PAPER_NOISE_1SIGMA["q_rad"]
+    """Joint angle noise (rad, 1 sigma)."""
     qd_radps: float = PAPER_NOISE_1SIGMA["qd_radps"]
+    """Joint velocity noise (rad/s, 1 sigma)."""
     ang_vel_radps: float = PAPER_NOISE_1SIGMA["ang_vel_radps"]
+    """Base angular velocity noise (rad/s, 1 sigma)."""
     euler_rad: float = PAPER_NOISE_1SIGMA["euler_rad"]
+    """Roll / pitch noise (rad, 1 sigma)."""
     euler_bias_rad: float = 0.1
+    """Per-episode roll / pitch bias drawn from +-this (rad)."""
 
     @staticmethod
     def off() -> "ObsNoise":
@@ -100,19 +121,32 @@ class ObsNoise:
 @dataclass(frozen=True)
 class EnvConfig:
     num_envs: int = 1024
+    """Parallel environments (robots) stepped as one batch."""
     physics_dt_s: float = 0.002
+    """Physics step (s); the paper's is 1 ms, 2 ms trains about 1.5x faster here."""
     policy_dt_s: float = 0.01
+    """Policy step (s): 100 Hz as in the paper; the PD loop runs at every physics step."""
     episode_length_s: float = 24.0
+    """Episode length (s), the paper's; the energy threshold in J is per episode of this length."""
     command_vx_mps: tuple = (0.1, 0.1)
+    """Forward speed command range (m/s), sampled per episode."""
     command_vy_mps: tuple = (0.0, 0.0)
+    """Lateral speed command range (m/s)."""
     command_yaw_radps: tuple = (0.0, 0.0)
-    reward_set: str = "paper"
+    """Yaw rate command range (rad/s)."""
+    reward_set: str = "authors"
+    """"authors": the ECO authors' Humanoid-Gym style set (with low-speed and hard-tracking
+    terms); "paper": the paper's table (with it, assisted robots learned to step in place)."""
     reward_scales_override: tuple = ()
     """(name, scale) pairs added to / replacing the reward set's scales (e.g. ("energy", -0.01))."""
     obs_frames: int = 15
+    """Stacked policy observation frames (the paper's 15)."""
     critic_frames: int = 3
+    """Stacked frames of the critic's privileged observation."""
     action_clip: float = 18.0
+    """Actions are clipped to +-this before scaling (the authors' value)."""
     obs_clip: float = 18.0
+    """Observations are clipped to +-this (the authors' value)."""
     stepping_amplitude: tuple = (0.3, -0.6, 0.3)
     """Swing offsets (hip pitch, knee, ankle) of the optional clock-driven reference (rad)."""
     residual_margin_rad: float = 0.2
@@ -125,6 +159,7 @@ class EnvConfig:
     noise: ObsNoise = field(default_factory=ObsNoise)
     fall: FallCriteria = field(default_factory=FallCriteria)
     nthread: int = 2
+    """Threads of MuJoCo's batched rollout (the trainer also gives torch this many)."""
 
     def __post_init__(self):
         ratio = self.policy_dt_s / self.physics_dt_s

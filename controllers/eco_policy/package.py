@@ -17,9 +17,12 @@ import shutil
 import sys
 from pathlib import Path
 
+from controllers.eco_policy.algorithms import AlgoConfig
+
 import torch
 
-from controllers.eco_policy.policy import CHECKPOINT_DIR, load_checkpoint
+from controllers.eco_policy.policy import load_checkpoint
+from controllers.registry import CHECKPOINT_DIR
 from evaluation.curves import plot_runs, read_progress
 
 
@@ -78,7 +81,7 @@ def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_
         shutil.copy2(run / f, dest / f)
     cfg = json.loads((run / "config.json").read_text())
     limit_w = cfg["algo"]["energy_limit_w"] if cfg["algo"]["algo"] != "ppo" else None
-    plot_runs([dest], dest / "curves.png", {"energy_cost_w": limit_w, "mirror_cost": 0.05} if limit_w else None)
+    plot_runs([dest], dest / "curves.png", {"energy_cost_w": limit_w, "mirror_cost": AlgoConfig.mirror_limit} if limit_w else None)
     blob = torch.load(source, map_location="cpu", weights_only=False)
     progress = read_progress(dest)
     last = {k: v[-1] for k, v in progress.items()}
@@ -103,10 +106,15 @@ def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_
         f"- last iteration: episode length {last.get('episode_length_s', float('nan')):.2f} s, "
         f"energy cost {last.get('energy_cost_w', float('nan')):.2f} W, mirror cost {last.get('mirror_cost', float('nan')):.3f}, "
         f"lambda energy {last.get('lambda_energy', float('nan')):.4f}, lambda mirror {last.get('lambda_mirror', float('nan')):.4f}",
+        *([f"- started from `{cfg['init_from']}` (actor and observation normalizer; critic new): critic warm-up "
+           f"{cfg.get('critic_warmup_iterations', 0)} iterations with the actor frozen, action std "
+           + ("the starting policy's own" if cfg.get("keep_start_std") else f"{cfg['algo']['init_std']:g}")
+           + f", behaviour cloning weight {cfg.get('bc_weight', 0.0):g} faded to 0 by iteration "
+           f"{cfg.get('bc_until_iteration', 0)}"] if cfg.get("init_from") else []),
         "", "Files: `checkpoint.pt` (policy), `config.json` (resolved configuration), `progress.csv` (one row per",
         "iteration, every logged quantity), `curves.png` (reward, episode length, energy, mirror cost, lambdas).", "",
     ]
-    if wheels:
+    if wheels or phases:
         lines += model_card_phases(progress, cfg, phases)
     if notes:
         lines += ["## Notes", "", notes, ""]

@@ -23,11 +23,11 @@ import torch
 
 from controllers.eco_policy import spec
 from controllers.eco_policy.networks import ActorCritic
+from controllers.registry import CHECKPOINT_DIR
 from sim.controller import Observation
 from sim.robot import NOMINAL_LEG_Q
 from sim.rotations import euler_xyz
 
-CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 FORMAT = "bruce-eco-policy-v1"
 
 
@@ -157,18 +157,6 @@ def factory(name: str):
     return make
 
 
-def register_all() -> None:
-    """Register ``ppo``, ``eco``, one name per other checkpoint folder, and ``policy``."""
-    from controllers import registry
-
-    found = {p.name for p in CHECKPOINT_DIR.iterdir() if p.is_dir() and checkpoints_for(p.name)} if CHECKPOINT_DIR.is_dir() else set()
-    names = {"ppo", "eco"} | found
-    for name in sorted(names):
-        registry.register(name, factory(name), overwrite=True)
-    registry.register("policy", lambda checkpoint=None, allow_assisted=False: PolicyController(
-        "policy", checkpoint=checkpoint, allow_assisted=allow_assisted), overwrite=True)
-
-
 class _DeployedPolicy(torch.nn.Module):
     """Stacked raw observation (B, frames*40) -> leg joint targets q_des (B, 10)."""
 
@@ -226,8 +214,6 @@ def main(argv=None) -> int:
         print(f"{kind}: {path}")
     return 0
 
-
-register_all()
 
 if __name__ == "__main__":
     import sys

@@ -3,7 +3,7 @@
 One frame of the policy observation (40 values), in the order of the paper's "State
 Space" section: command (vx*2, vy*2, yaw rate*1), gait clock (sin, cos of 2 pi t / 0.55 s),
 leg q - q_nominal (10), leg qd * 0.05 (10), base angular velocity (3, base frame), last
-action (10), roll and pitch (2). Scales are the ECO authors' (ECO_CODE_FACTS.md); they
+action (10), roll and pitch (2). Scales are the ECO authors' (their public training code, bigai-ai/ECO-humanoid); they
 order the clock first, we follow the paper's order. 15 frames are stacked, oldest first.
 
 The critic frame (55 values, the paper's "Number of Single Privileged Observation") is the
@@ -41,7 +41,7 @@ def _leg_mirror() -> tuple[np.ndarray, np.ndarray]:
 
     In our model the left and right yaw / roll axes point the same way in the world, so a
     mirrored motion has the opposite angle; pitch axes mirror onto themselves
-    (tests/test_mirror.py checks this on the MuJoCo model)."""
+    (tests/test_mirror_physics.py checks this on the MuJoCo model)."""
     n = len(LEG_JOINT_KINDS)
     perm = np.concatenate([np.arange(n, 2 * n), np.arange(0, n)])
     sign_leg = np.array([-1.0 if k in ("hip_yaw", "hip_roll") else 1.0 for k in LEG_JOINT_KINDS])

@@ -35,6 +35,7 @@ from tqdm import tqdm
 from controllers.eco_policy import curriculum as C
 from controllers.eco_policy import spec
 from controllers.eco_policy.algorithms import ALGORITHMS, AlgoConfig, Batch, ConstrainedPPO, gae
+from controllers.eco_policy.config_fields import add_config_flags, given_fields, replace_fields
 from controllers.eco_policy.env import BruceVecEnv, EnvConfig, ObsNoise, Perturbations, Randomization
 from controllers.eco_policy.networks import ActorCritic
 from controllers.eco_policy.policy import CheckpointError, load_checkpoint
@@ -46,9 +47,13 @@ class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     algo: AlgoConfig = field(default_factory=AlgoConfig)
     iterations: int = 1500
+    """Total training iterations (also when resuming)."""
     steps_per_env: int = 24
+    """Policy steps per environment per iteration (batch = num_envs x this)."""
     seed: int = 0
+    """Seed of the environments, the network initialization and the sampling."""
     save_every: int = 25
+    """Checkpoint, resume state and snapshot every this many iterations."""
     curriculum: C.Curriculum = field(default_factory=C.Curriculum)
     """Training wheels: the performance-gated fade of the assist and the stepping reference."""
     robust_ramp: C.RobustRamp = field(default_factory=C.RobustRamp)
@@ -64,9 +69,15 @@ class TrainConfig:
     """States sampled from each batch to estimate the mirror cost for the constraint."""
     init_from: str = ""
     """Checkpoint whose actor and observation normalizer the run starts from ("" = from scratch);
-    the action std restarts at algo.init_std, the critic(s) are new."""
+    the critic(s) are new."""
+    keep_start_std: bool = False
+    """With init_from: the action std starts at the starting policy's own (else at algo.init_std);
+    a fresh std of 0.5 on top of a trained ECO walker (std 0.24-0.48) cut its episodes to 1-3 s."""
     critic_warmup_iterations: int = 0
     """First iterations in which only the value function learns (actor, std and multipliers hold)."""
+    actor_start_lr: float = 1e-5
+    """With init_from: the learning rate (and fresh optimizer moments) of the actor when it starts
+    learning; the adaptive schedule raises it while the KL stays small."""
     bc_weight: float = 0.0
     """Behaviour-cloning term bc_weight * ||mu(s) - mu_start(s)||^2 towards the starting actor ..."""
     bc_until_iteration: int = 0
@@ -191,6 +202,9 @@ class Trainer:
         if fresh:
             self.policy.actor.load_state_dict(start.actor.state_dict())
             self.policy.obs_norm.load_state_dict(start.obs_norm.state_dict())
+            if self.cfg.keep_start_std:
+                with torch.no_grad():
+                    self.policy.log_std.copy_(start.log_std)
         reference = copy.deepcopy(start).eval()
         for p in reference.parameters():
             p.requires_grad_(False)
@@ -288,6 +302,8 @@ class Trainer:
         mirror = self.mirror_cost(batch.obs)
         self.learner.energy_limit_w = self.cfg.energy_limit_w(self.iteration)
         frozen = self.iteration < self.cfg.critic_warmup_iterations
+        if self.cfg.init_from and self.iteration == self.cfg.critic_warmup_iterations:
+            self.learner.restart_actor(self.cfg.actor_start_lr)
         ramping = (self.robust_scale is not None and self.env.robust_scale < 1.0
                    and self.cfg.robust_ramp.hold_multipliers)
         self.learner.multipliers_hold = ramping or (self.cfg.multipliers_after_curriculum and self.weight is not None
@@ -449,7 +465,7 @@ def energy_schedule_w(schedule_j, episode_s: float) -> tuple:
 def build_config(args) -> TrainConfig:
     lo, hi = (args.speed, args.speed) if args.speed is not None else (args.speed_range or DEFAULT_SPEED_RANGE)
     threshold_j = args.energy_threshold if args.energy_threshold is not None else energy_threshold_j_for(0.5 * (lo + hi))
-    episode_s = 24.0
+    episode_s = given_fields(args).get("env.episode_length_s", EnvConfig.episode_length_s)
     coef = DEFAULT_ENERGY_COEF if args.energy_coef is None else args.energy_coef
     overrides = (("energy", -coef),) if args.algo == "ppo" and coef else ()
     env = robust_env(EnvConfig(
@@ -459,8 +475,9 @@ def build_config(args) -> TrainConfig:
         residual_margin_rad=args.residual_margin,
         assist=C.Assist(args.assist_kp, args.assist_kd, args.assist_velocity_gain),
     ), args.robust)
+    init_std = AlgoConfig.init_std if args.init_std is None else args.init_std
     algo = AlgoConfig(algo=args.algo, energy_limit_w=threshold_j / episode_s, learning_rate=args.learning_rate,
-                      init_std=args.init_std, lambda_lr=args.lambda_lr, actor_hidden=tuple(args.actor_hidden),
+                      init_std=init_std, lambda_lr=args.lambda_lr, actor_hidden=tuple(args.actor_hidden),
                       critic_hidden=tuple(args.critic_hidden), cost_critic=args.cost_critic)
     start_weight = args.start_weight if args.start_weight is not None else (0.0 if args.init_from else
                                                                            C.Curriculum.start_weight)
@@ -472,6 +489,7 @@ def build_config(args) -> TrainConfig:
                        init_from=str(Path(args.init_from).resolve()) if args.init_from else "",
                        critic_warmup_iterations=args.critic_warmup, bc_weight=args.bc_weight,
                        bc_until_iteration=args.bc_until, freeze_obs_norm=bool(args.init_from),
+                       keep_start_std=bool(args.init_from) and args.init_std is None,
                        energy_limit_schedule=schedule, robust_ramp=C.RobustRamp(**flag_overrides(args, RAMP_FLAGS)))
 
 
@@ -486,6 +504,7 @@ RAMP_FLAGS = {  # flag: (RobustRamp field, help)
     "robust_step": ("step", "increase of r per iteration that passes the robustness gate"),
     "robust_gate_fall_s": ("min_time_between_falls_s", "robustness gate: minimum mean time between falls [s]"),
     "robust_gate_speed_ratio": ("min_speed_ratio", "robustness gate: minimum mean forward speed / mean commanded speed"),
+    "robust_backoff_s": ("backoff_below_s", "r drops by the step after an iteration whose time between falls is below this [s] (0: never)"),
 }
 
 
@@ -517,6 +536,19 @@ def _numbers(count: int):
 _pair = _numbers(2)
 
 
+SET_BY_FLAGS = (
+    "iterations", "steps_per_env", "seed", "save_every", "reference_fade", "init_from", "keep_start_std",
+    "critic_warmup_iterations", "bc_weight", "bc_until_iteration", "freeze_obs_norm", "energy_limit_schedule",
+    "env.num_envs", "env.physics_dt_s", "env.obs_frames", "env.reward_set", "env.nthread", "env.residual_margin_rad",
+    "env.command_vx_mps", "env.command_vy_mps", "env.command_yaw_radps", "env.reward_scales_override",
+    "env.assist.kp_nm_per_rad", "env.assist.kd_nms_per_rad", "env.assist.velocity_gain_per_s",
+    "algo.algo", "algo.learning_rate", "algo.lambda_lr", "algo.init_std", "algo.actor_hidden", "algo.critic_hidden",
+    "algo.cost_critic", "algo.energy_limit_w", "curriculum.enabled", "curriculum.start_weight",
+    *(f"curriculum.{field}" for field, _ in GATE_FLAGS.values()), *(f"robust_ramp.{field}" for field, _ in RAMP_FLAGS.values()),
+)
+"""Fields that a flag above the generated ones sets (they are not generated twice)."""
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The training command line (its defaults are the recipe; see build_config)."""
     p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.train", description=__doc__.split("\n\n")[0],
@@ -527,8 +559,9 @@ def make_parser() -> argparse.ArgumentParser:
                    help=f"lo,hi [m/s]: vx sampled per episode, one command-conditioned policy (default "
                         f"{DEFAULT_SPEED_RANGE[0]},{DEFAULT_SPEED_RANGE[1]}: above 0.1 m/s standing still earns much "
                         f"less tracking reward than walking); with --resume: a new range from here on")
-    p.add_argument("--vy-range", type=_pair, default=(0.0, 0.0), help="lo,hi [m/s]: lateral command range")
-    p.add_argument("--yaw-rate-range", type=_pair, default=(0.0, 0.0), help="lo,hi [rad/s]: turning command range")
+    p.add_argument("--vy-range", type=_pair, default=EnvConfig.command_vy_mps, help="lo,hi [m/s]: lateral command range")
+    p.add_argument("--yaw-rate-range", type=_pair, default=EnvConfig.command_yaw_radps,
+                   help="lo,hi [rad/s]: turning command range")
     p.add_argument("--energy-threshold", type=float, default=None,
                    help="energy budget b1 in J per 24 s episode (default 60/70/80 J at 0.10/0.15/0.20 m/s); "
                         "the constraint is on the mean power: b1 / 24 s (60 J = 2.5 W)")
@@ -539,23 +572,24 @@ def make_parser() -> argparse.ArgumentParser:
                    help="parallel environments")
     p.add_argument("--steps-per-env", type=int, default=TrainConfig.steps_per_env,
                    help="policy steps per environment per iteration")
-    p.add_argument("--iterations", type=int, default=1500, help="total iterations (also when resuming)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--physics-dt", type=float, default=0.002, help="physics step [s] (1 ms in the paper)")
+    p.add_argument("--iterations", type=int, default=TrainConfig.iterations, help="total iterations (also when resuming)")
+    p.add_argument("--seed", type=int, default=TrainConfig.seed, help="seed of environments, initialization and sampling")
+    p.add_argument("--physics-dt", type=float, default=EnvConfig.physics_dt_s, help="physics step [s] (1 ms in the paper)")
     algo = AlgoConfig()
     p.add_argument("--learning-rate", type=float, default=algo.learning_rate, help="Adam learning rate")
     p.add_argument("--lambda-lr", type=float, default=algo.lambda_lr,
                    help="Adam learning rate of ECO's Lagrange multipliers")
-    p.add_argument("--init-std", type=float, default=algo.init_std, help="initial action std")
+    p.add_argument("--init-std", type=float, default=None,
+                   help=f"initial action std (default {algo.init_std:g}; with --init-from: the starting policy's own)")
     p.add_argument("--actor-hidden", type=int, nargs="+", default=list(algo.actor_hidden),
                    help="actor hidden layer sizes")
     p.add_argument("--critic-hidden", type=int, nargs="+", default=list(algo.critic_hidden),
                    help="critic hidden layer sizes")
     p.add_argument("--cost-critic", action="store_true", help="learn a cost value function instead of Monte Carlo")
-    p.add_argument("--reward-set", default="authors", choices=("paper", "authors"),
+    p.add_argument("--reward-set", default=EnvConfig.reward_set, choices=("paper", "authors"),
                    help="the ECO authors' (Humanoid-Gym style, with low-speed and hard-tracking terms) or the paper's "
                         "table; with the paper's, assisted robots learned to step in place")
-    p.add_argument("--obs-frames", type=int, default=15, help="stacked policy frames (paper: 15)")
+    p.add_argument("--obs-frames", type=int, default=EnvConfig.obs_frames, help="stacked policy frames (paper: 15)")
     p.add_argument("--no-curriculum", action="store_true",
                    help="no training wheels: no assist, reference only by --reference-fade")
     p.add_argument("--start-weight", type=float, default=None,
@@ -568,15 +602,15 @@ def make_parser() -> argparse.ArgumentParser:
                    help="assist force mass * gain * (commanded - base velocity) [1/s] at full assist (0: off)")
     p.add_argument("--residual-margin", type=float, default=EnvConfig.residual_margin_rad,
                    help="residual bound margin [rad] on the reference's joints while the reference is on")
-    p.add_argument("--reference-fade", type=_pair, default=(0, 0),
+    p.add_argument("--reference-fade", type=_pair, default=TrainConfig.reference_fade,
                    help="with --no-curriculum: reference at full weight until iteration A, faded to zero at B (0,0: off)")
     p.add_argument("--init-from", default=None,
                    help="start the actor (and its observation normalizer, then frozen) from this checkpoint.pt")
-    p.add_argument("--critic-warmup", type=int, default=0,
+    p.add_argument("--critic-warmup", type=int, default=TrainConfig.critic_warmup_iterations,
                    help="with --init-from: first iterations in which only the critic learns")
-    p.add_argument("--bc-weight", type=float, default=0.0,
+    p.add_argument("--bc-weight", type=float, default=TrainConfig.bc_weight,
                    help="with --init-from: weight of ||mu(s) - mu_start(s)||^2, faded to 0 by --bc-until")
-    p.add_argument("--bc-until", type=int, default=0, help="iteration at which the behaviour-cloning term is gone")
+    p.add_argument("--bc-until", type=int, default=TrainConfig.bc_until_iteration, help="iteration at which the behaviour-cloning term is gone")
     p.add_argument("--energy-schedule", type=_numbers(4), default=None,
                    help="START_J,END_J,FROM,TO: the energy threshold (J per 24 s) moves linearly from START_J at "
                         "iteration FROM to END_J at iteration TO (overrides --energy-threshold)")
@@ -584,11 +618,13 @@ def make_parser() -> argparse.ArgumentParser:
                    help="the paper's domain randomization, observation noise and training pushes (the final phase; "
                         "with --resume: switched on from here on)")
     add_override_flags(p, RAMP_FLAGS, C.RobustRamp())
-    p.add_argument("--save-every", type=int, default=25)
+    p.add_argument("--save-every", type=int, default=TrainConfig.save_every,
+                   help="checkpoint, resume state and snapshot every this many iterations")
     p.add_argument("--out", default=None, help="run folder (default runs/<algo>-<timestamp>)")
     p.add_argument("--resume", default=None, help="continue the run in this folder")
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--threads", type=int, default=2, help="CPU threads for physics and for torch")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (one line per save instead)")
+    p.add_argument("--threads", type=int, default=EnvConfig.nthread, help="CPU threads for physics and for torch")
+    add_config_flags(p, TrainConfig(), skip=SET_BY_FLAGS)
     return p
 
 
@@ -596,7 +632,12 @@ def main(argv=None) -> int:
     args = make_parser().parse_args(argv)
     torch.set_num_threads(args.threads)
 
+    fields = given_fields(args)
     if args.resume:
+        if fields:
+            print(f"error: --{next(iter(fields)).replace('_', '-')}: configuration fields are fixed at --resume "
+                  "(the phase flags --speed-range, --robust, --energy-* and the gate flags can change)", file=sys.stderr)
+            return 2
         out = Path(args.resume)
         if not (out / "config.json").exists():
             print(f"error: {out}/config.json not found: --resume needs a run folder written by train", file=sys.stderr)
@@ -648,7 +689,12 @@ def main(argv=None) -> int:
             print(f"error: --out {out}: parent folder {out.parent} does not exist; create it first", file=sys.stderr)
             return 2
         try:
-            trainer = Trainer(build_config(args), out)
+            cfg = replace_fields(build_config(args), fields)
+        except (TypeError, ValueError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        try:
+            trainer = Trainer(cfg, out)
         except CheckpointError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2

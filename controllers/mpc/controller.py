@@ -16,16 +16,17 @@ privileged base state (position, velocity): documented in ``diagnostics``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from controllers.mpc.dcm import StepConfig, omega, plan_footsteps
-from controllers.wbc.balance import arm_servo_torque
+from controllers.mpc.swing import hermite, swing_height
+from controllers.wbc.balance import arm_servo_torque, pd_hold_torque, qp_diagnostics
 from controllers.wbc.qp import WbcConfig, WholeBodyQP
 from sim.controller import Observation
 from sim.pinocchio_model import build_pinocchio, q_from_mujoco, v_from_mujoco
-from sim.robot import KD_LEG, KP_LEG, NOMINAL_ARM_Q, NOMINAL_LEG_Q, TORQUE_LIMIT_NM, RobotIndex, load_model
+from sim.robot import NOMINAL_ARM_Q, NOMINAL_LEG_Q, TORQUE_LIMIT_NM, RobotIndex, load_model
 
 RIGHT, LEFT = 0, 1
 
@@ -42,7 +43,7 @@ class MpcConfig:
     swing_apex_m: float = 0.035
     swing_apex_time_s: float = 0.11
     """The apex is reached this long into the swing. The BRUCE walking controller reaches it at
-    0.08 s (FACTS.md); with that, most steps here touched down early."""
+    0.08 s (public BRUCE-OP walking controller); with that, most steps here touched down early."""
     touchdown_depth_m: float = 0.005
     """The swing height profile ends this far below the stance foot, so touchdown is not late."""
     touchdown_speed_mps: float = 0.1
@@ -50,10 +51,15 @@ class MpcConfig:
     """The swing reference is re-planned over at least this long (bounds its acceleration)."""
     adapt_step_time: bool = True
     min_step_time_s: float = 0.18
-    """Shortest single support (BRUCE walking controller: 0.18 to 0.30 s, FACTS.md)."""
+    """Shortest single support (BRUCE walking controller: 0.18 to 0.30 s, public BRUCE-OP code)."""
     step_time_weight: float = 5.0
     """Cost per s^2 of ending a step before ``step_time_s`` (footstep-plan cost units)."""
     stand_before_s: float = 0.6
+    """Standing time before the first step, while the weight shifts to the first stance foot."""
+    stand_com_kp: float = 40.0
+    """CoM stiffness (1/s^2) of the weight shift before the first step."""
+    stand_com_kd: float = 10.0
+    """CoM damping (1/s) of the weight shift before the first step."""
     dcm_gain: float = 2.0
     com_weight: float = 300.0
     com_height_kp: float = 100.0
@@ -79,16 +85,42 @@ class MpcConfig:
     nominal pose with the joint PD gains."""
 
 
-def hermite(p0: float, v0: float, p1: float, v1: float, duration_s: float, t_s: float) -> tuple[float, float, float]:
-    """Cubic from (p0, v0) to (p1, v1) over duration_s: position, velocity, acceleration at t_s."""
-    T = duration_s
-    s = min(max(t_s / T, 0.0), 1.0)
-    d, m0, m1 = p1 - p0, v0 * T, v1 * T
-    c2, c3 = 3 * d - 2 * m0 - m1, -2 * d + m0 + m1
-    p = p0 + m0 * s + c2 * s * s + c3 * s ** 3
-    v = (m0 + 2 * c2 * s + 3 * c3 * s * s) / T
-    a = (2 * c2 + 6 * c3 * s) / (T * T)
-    return p, v, a
+@dataclass
+class WalkingState:
+    """Everything the walking controller remembers between ticks; made anew by ``reset``."""
+
+    t0_s: float
+    """Episode time of the reset (the controller's clock starts here)."""
+    z_com_m: float
+    """CoM height held while walking (the height at reset)."""
+    yaw_des_rad: float
+    """Heading reference, integrated from the yaw-rate command."""
+    stance: int = 1
+    """Foot in stance (RIGHT 0 / LEFT 1); the right foot swings first."""
+    ticks: int = 0
+    command: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """(vx, vy, yaw rate) after the acceleration limit."""
+    speed_correction: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    """Integral correction added to the planner's (vx, vy)."""
+    step_history: list = field(default_factory=list)
+    """(t, CoM xy, command xy) at the last three step starts."""
+    step_start_s: float | None = None
+    """Start of the current step (None: still standing before the first)."""
+    step_duration_s: float = 0.0
+    target: np.ndarray | None = None
+    """The current footstep target (xy) of the swing foot; None until planned."""
+    plan_dcm_end: np.ndarray | None = None
+    """DCM at the end of the current step in the plan."""
+    swing_start: list = field(default_factory=list)
+    """Toe and heel positions of the swing foot at lift-off."""
+    swing_start_yaw_rad: float = 0.0
+    swing_ref: list = field(default_factory=list)
+    """Horizontal (position, velocity) reference of the swing toe and heel, re-planned every tick."""
+    last_tau: np.ndarray | None = None
+    last_tau_t_s: float = -math.inf
+    stats: dict = field(default_factory=lambda: {
+        "solves": 0, "failures": 0, "plan_failures": 0, "steps": 0, "early_touchdowns": 0, "late_touchdowns": 0,
+        "shortened_steps": 0, "solve_time_s": []})
 
 
 class MpcController:
@@ -116,19 +148,8 @@ class MpcController:
     # ------------------------------------------------------------------ state
     def reset(self, obs: Observation) -> None:
         self._update(obs)
-        self.t0 = obs.t_s
-        self.z_com = self.qp.com[2]
-        self.stance = LEFT  # the right foot swings first
-        self.step_start = None
-        self.target = None
-        self.ticks = 0
-        self.yaw_des = math.atan2(self.qp.R_base[1, 0], self.qp.R_base[0, 0])
-        self.command = np.zeros(3)
-        self.last_tau, self.last_tau_t = None, -math.inf
-        self.speed_correction = np.zeros(2)
-        self.step_history: list[tuple] = []  # (t, CoM xy, command xy) at the last step starts
-        self.stats = {"solves": 0, "failures": 0, "plan_failures": 0, "steps": 0, "early_touchdowns": 0,
-                      "late_touchdowns": 0, "shortened_steps": 0, "solve_time_s": []}
+        self.state = WalkingState(t0_s=obs.t_s, z_com_m=self.qp.com[2],
+                                  yaw_des_rad=math.atan2(self.qp.R_base[1, 0], self.qp.R_base[0, 0]), stance=LEFT)
 
     def _update(self, obs: Observation):
         priv = obs.privileged
@@ -147,11 +168,11 @@ class MpcController:
     # ------------------------------------------------------------------ control
     def act(self, obs: Observation) -> np.ndarray:
         self._update(obs)
-        t = obs.t_s - self.t0
+        t = obs.t_s - self.state.t0_s
         qp, cfg = self.qp, self.cfg
         if t >= cfg.stand_before_s:
             limit = np.array([cfg.max_accel_mps2, cfg.max_accel_mps2, cfg.max_yaw_accel_radps2]) * self.control_period_s
-            self.command += np.clip(np.asarray(obs.command, float) - self.command, -limit, limit)
+            self.state.command += np.clip(np.asarray(obs.command, float) - self.state.command, -limit, limit)
         w = omega(self.step_cfg.z0_m)
         com, com_vel = qp.com, qp.com_vel
         xi = com[:2] + com_vel[:2] / w
@@ -162,84 +183,84 @@ class MpcController:
             # shift the weight towards the first stance foot: the DCM must start on the
             # inner side of it by the steady lateral offset before the other foot lifts
             centre = 0.5 * (self.foot_center(RIGHT) + self.foot_center(LEFT))[:2]
-            first = self.foot_center(self.stance)[:2]
+            first = self.foot_center(self.state.stance)[:2]
             b_lat = self.step_cfg.nominal_width_m / (math.exp(w * self.step_cfg.step_time_s) + 1.0)
             shift = min(1.0, t / (0.7 * cfg.stand_before_s))
             goal = first + (centre - first) * (b_lat / max(np.linalg.norm(centre - first), 1e-6))
             cop = centre + (goal - centre) * (3 * shift**2 - 2 * shift**3)
         else:
-            if self.step_start is None:
+            if self.state.step_start_s is None:
                 self._start_step(t)
-            swing = 1 - self.stance
-            elapsed = t - self.step_start
-            T = self.step_duration
+            swing = 1 - self.state.stance
+            elapsed = t - self.state.step_start_s
+            T = self.state.step_duration_s
             touching = self.contact[list(self.foot_points(swing))].any()
             if (touching and elapsed > 0.5 * T) or elapsed > cfg.max_step_time_s:
                 if elapsed < T:
-                    self.stats["early_touchdowns"] += 1
+                    self.state.stats["early_touchdowns"] += 1
                 elif elapsed > T + 0.02:
-                    self.stats["late_touchdowns"] += 1
-                self.stance = swing
+                    self.state.stats["late_touchdowns"] += 1
+                self.state.stance = swing
                 self._start_step(t)
-                swing, elapsed = 1 - self.stance, 0.0
-            if self.ticks % self.plan_every == 0 or self.target is None:
-                self._plan(xi, elapsed, self.command)
-                T = self.step_duration
+                swing, elapsed = 1 - self.state.stance, 0.0
+            if self.state.ticks % self.plan_every == 0 or self.state.target is None:
+                self._plan(xi, elapsed, self.state.command)
+                T = self.state.step_duration_s
             for k in self.foot_points(swing):
                 stance_pts[k] = False
             tasks += self._swing_tasks(swing, elapsed, T)
             # DCM feedback on the CoP: xi_ref is where the DCM must be for the planned step
-            xi_ref = self.plan_dcm_end - (self.plan_dcm_end - self.foot_center(self.stance)[:2]) * (
+            xi_ref = self.state.plan_dcm_end - (self.state.plan_dcm_end - self.foot_center(self.state.stance)[:2]) * (
                 1.0 - math.exp(-w * max(T - elapsed, 0.0)))
-            cop = self.foot_center(self.stance)[:2] + cfg.dcm_gain * (xi - xi_ref)
-            cop = self._clamp_to_foot(cop, self.stance)
+            cop = self.foot_center(self.state.stance)[:2] + cfg.dcm_gain * (xi - xi_ref)
+            cop = self._clamp_to_foot(cop, self.state.stance)
         com_acc = np.zeros(3)
         com_acc[:2] = w * w * (com[:2] - cop)
         if t < cfg.stand_before_s:
-            com_acc[:2] = 40.0 * (cop - com[:2]) - 10.0 * com_vel[:2]
-        com_acc[2] = cfg.com_height_kp * (self.z_com - com[2]) - cfg.com_height_kd * com_vel[2]
+            com_acc[:2] = cfg.stand_com_kp * (cop - com[:2]) - cfg.stand_com_kd * com_vel[:2]
+        com_acc[2] = cfg.com_height_kp * (self.state.z_com_m - com[2]) - cfg.com_height_kd * com_vel[2]
         tasks.append(qp.com_task(com_acc, cfg.com_weight))
-        yaw_rate = float(self.command[2])
-        self.yaw_des += yaw_rate * self.control_period_s
-        tasks.append(qp.upright_task(cfg.base_kp, cfg.base_kd, cfg.base_weight, self.yaw_des, yaw_rate))
+        yaw_rate = float(self.state.command[2])
+        self.state.yaw_des_rad += yaw_rate * self.control_period_s
+        tasks.append(qp.upright_task(cfg.base_kp, cfg.base_kd, cfg.base_weight, self.state.yaw_des_rad, yaw_rate))
         posture = cfg.posture_kp * (NOMINAL_LEG_Q - obs.q) - cfg.posture_kd * obs.qd
         tasks.append(qp.posture_task(self.leg_v, posture, cfg.posture_weight))
         tau_ext = arm_servo_torque(self.mj, self.index, self.qpos, self.qvel, self.arm_ctrl)
         sol = qp.solve(qp.build(tasks, stance_pts, tau_ext), tau_ext)
         if self.trace is not None:
-            self.trace.append(dict(t=t, stance=self.stance, xi=xi.copy(), cop=None if cop is None else cop.copy(),
-                                   com=com.copy(), com_vel=com_vel.copy(), target=None if self.target is None else self.target.copy(),
+            self.trace.append(dict(t=t, stance=self.state.stance, xi=xi.copy(), cop=None if cop is None else cop.copy(),
+                                   com=com.copy(), com_vel=com_vel.copy(), target=None if self.state.target is None else self.state.target.copy(),
                                    points=qp.p_points.copy(), contact=self.contact.copy(), ok=sol.ok,
                                    com_acc_des=com_acc.copy(), com_acc=qp.J_com @ sol.qdd + qp.com_drift,
                                    forces=sol.forces.copy(), tau=sol.tau[self.leg_v - 6].copy()))
-        self.ticks += 1
-        self.stats["solves"] += 1
-        self.stats["solve_time_s"].append(sol.solve_time_s)
+        self.state.ticks += 1
+        self.state.stats["solves"] += 1
+        self.state.stats["solve_time_s"].append(sol.solve_time_s)
         if not sol.ok:
-            self.stats["failures"] += 1
-            if self.last_tau is not None and obs.t_s - self.last_tau_t < cfg.fallback_hold_s:
-                return self.last_tau  # a single failed solve: keep the last torques
-            return np.clip(KP_LEG * (NOMINAL_LEG_Q - obs.q) - KD_LEG * obs.qd, -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM)
-        self.last_tau, self.last_tau_t = np.clip(sol.tau[self.leg_v - 6], -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM), obs.t_s
-        return self.last_tau
+            self.state.stats["failures"] += 1
+            if self.state.last_tau is not None and obs.t_s - self.state.last_tau_t_s < cfg.fallback_hold_s:
+                return self.state.last_tau  # a single failed solve: keep the last torques
+            return pd_hold_torque(obs.q, obs.qd)
+        self.state.last_tau, self.state.last_tau_t_s = np.clip(sol.tau[self.leg_v - 6], -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM), obs.t_s
+        return self.state.last_tau
 
     def _start_step(self, t: float) -> None:
-        swing = 1 - self.stance
-        self.step_start = t
-        self.swing_start = [self.qp.p_points[k].copy() for k in self.foot_points(swing)]
-        self.swing_start_yaw = self.yaw_des
-        self.swing_ref = [(p[:2].copy(), np.zeros(2)) for p in self.swing_start]  # horizontal (position, velocity)
-        self.target = None
-        self.step_duration = self.step_cfg.step_time_s
-        self.stats["steps"] += 1
-        self.step_history = (self.step_history + [(t, self.qp.com[:2].copy(), self.command[:2].copy())])[-3:]
-        steady = len(self.step_history) == 3 and all(np.allclose(h[2], self.command[:2]) for h in self.step_history)
+        swing = 1 - self.state.stance
+        self.state.step_start_s = t
+        self.state.swing_start = [self.qp.p_points[k].copy() for k in self.foot_points(swing)]
+        self.state.swing_start_yaw_rad = self.state.yaw_des_rad
+        self.state.swing_ref = [(p[:2].copy(), np.zeros(2)) for p in self.state.swing_start]  # horizontal (position, velocity)
+        self.state.target = None
+        self.state.step_duration_s = self.step_cfg.step_time_s
+        self.state.stats["steps"] += 1
+        self.state.step_history = (self.state.step_history + [(t, self.qp.com[:2].copy(), self.state.command[:2].copy())])[-3:]
+        steady = len(self.state.step_history) == 3 and all(np.allclose(h[2], self.state.command[:2]) for h in self.state.step_history)
         if steady:
-            (t_old, c_old, _), (t_new, c_new, _) = self.step_history[0], self.step_history[-1]
-            c, s = math.cos(self.yaw_des), math.sin(self.yaw_des)
+            (t_old, c_old, _), (t_new, c_new, _) = self.state.step_history[0], self.state.step_history[-1]
+            c, s = math.cos(self.state.yaw_des_rad), math.sin(self.state.yaw_des_rad)
             speed = np.array([[c, s], [-s, c]]) @ (c_new - c_old) / (t_new - t_old)  # heading frame
-            self.speed_correction = np.clip(
-                self.speed_correction + self.cfg.speed_feedback_gain * (self.command[:2] - speed),
+            self.state.speed_correction = np.clip(
+                self.state.speed_correction + self.cfg.speed_feedback_gain * (self.state.command[:2] - speed),
                 -self.cfg.max_speed_correction_mps, self.cfg.max_speed_correction_mps)
 
     def _plan(self, xi: np.ndarray, elapsed: float, command: np.ndarray) -> None:
@@ -249,27 +270,27 @@ class MpcController:
         cfg, T_nom = self.cfg, self.step_cfg.step_time_s
         shorter = []
         if cfg.adapt_step_time:
-            shorter = [d for d in np.linspace(cfg.min_step_time_s, self.step_duration, 4)[:-1]
+            shorter = [d for d in np.linspace(cfg.min_step_time_s, self.state.step_duration_s, 4)[:-1]
                        if d - elapsed >= cfg.swing_min_replan_s]
-        best, best_cost, best_duration = None, math.inf, self.step_duration
-        for duration in [self.step_duration] + shorter[::-1]:
+        best, best_cost, best_duration = None, math.inf, self.state.step_duration_s
+        for duration in [self.state.step_duration_s] + shorter[::-1]:
             penalty = cfg.step_time_weight * (T_nom - duration) ** 2
             if penalty >= best_cost:  # costs are >= 0: no shorter step can win any more
                 break
-            plan = plan_footsteps(xi, self.foot_center(self.stance)[:2], self.stance == LEFT, duration - elapsed,
-                                  command[:2] + self.speed_correction, self.yaw_des, self.step_cfg)
+            plan = plan_footsteps(xi, self.foot_center(self.state.stance)[:2], self.state.stance == LEFT, duration - elapsed,
+                                  command[:2] + self.state.speed_correction, self.state.yaw_des_rad, self.step_cfg)
             if plan.status == "solved" and plan.cost + penalty < best_cost:
                 best, best_cost, best_duration = plan, plan.cost + penalty, duration
         if best is None:
-            self.stats["plan_failures"] += 1
-            if self.target is not None:
+            self.state.stats["plan_failures"] += 1
+            if self.state.target is not None:
                 return
             best = plan
-        if best_duration < self.step_duration:
-            self.stats["shortened_steps"] += int(self.step_duration == self.step_cfg.step_time_s)
-        self.step_duration = best_duration
-        self.target = best.footsteps[0]
-        self.plan_dcm_end = best.dcm_end[0]
+        if best_duration < self.state.step_duration_s:
+            self.state.stats["shortened_steps"] += int(self.state.step_duration_s == self.step_cfg.step_time_s)
+        self.state.step_duration_s = best_duration
+        self.state.target = best.footsteps[0]
+        self.state.plan_dcm_end = best.dcm_end[0]
 
     def _clamp_to_foot(self, cop: np.ndarray, foot: int) -> np.ndarray:
         toe, heel = (self.qp.p_points[k][:2] for k in self.foot_points(foot))
@@ -282,19 +303,19 @@ class MpcController:
         cubic from the current reference (position, velocity) to the latest footstep, at rest at
         T, so a footstep moved by a push changes the reference smoothly, not by a jump."""
         cfg = self.cfg
-        start_center = 0.5 * (self.swing_start[0] + self.swing_start[1])
-        turn = self.yaw_des - self.swing_start_yaw  # the swing foot turns with the heading
+        start_center = 0.5 * (self.state.swing_start[0] + self.state.swing_start[1])
+        turn = self.state.yaw_des_rad - self.state.swing_start_yaw_rad  # the swing foot turns with the heading
         c, sn = math.cos(turn), math.sin(turn)
         t_left = max(T - elapsed, cfg.swing_min_replan_s)
         tasks = []
         for j, k in enumerate(self.foot_points(swing)):
-            goal = self.target + np.array([[c, -sn], [sn, c]]) @ (self.swing_start[j][:2] - start_center[:2])
+            goal = self.state.target + np.array([[c, -sn], [sn, c]]) @ (self.state.swing_start[j][:2] - start_center[:2])
             p_ref, v_ref, a_ref = np.empty(3), np.empty(3), np.empty(3)
             for ax in range(2):
-                p_ref[ax], v_ref[ax], a_ref[ax] = hermite(self.swing_ref[j][0][ax], self.swing_ref[j][1][ax], goal[ax],
+                p_ref[ax], v_ref[ax], a_ref[ax] = hermite(self.state.swing_ref[j][0][ax], self.state.swing_ref[j][1][ax], goal[ax],
                                                           0.0, t_left, self.control_period_s)
-            self.swing_ref[j] = (p_ref[:2].copy(), v_ref[:2].copy())
-            p_ref[2], v_ref[2], a_ref[2] = self._swing_height(self.swing_start[j][2], elapsed, T)
+            self.state.swing_ref[j] = (p_ref[:2].copy(), v_ref[:2].copy())
+            p_ref[2], v_ref[2], a_ref[2] = self._swing_height(self.state.swing_start[j][2], elapsed, T)
             p = self.qp.p_points[k]
             vel = self.qp.J_points[k] @ self.v
             acc = a_ref + cfg.swing_kp * (p_ref - p) + cfg.swing_kd * (v_ref - vel)
@@ -302,23 +323,13 @@ class MpcController:
         return tasks
 
     def _swing_height(self, z_start: float, elapsed: float, T: float) -> tuple[float, float, float]:
-        """Swing height profile: up to the apex by ``swing_apex_time_s``, then down to
-        ``touchdown_depth_m`` below the stance foot at T; after T it keeps descending."""
         cfg = self.cfg
-        z_ground = float(np.mean(self.qp.p_points[list(self.foot_points(self.stance)), 2]))
-        z_apex, z_land = z_ground + cfg.swing_apex_m, z_ground - cfg.touchdown_depth_m
-        t_apex = min(cfg.swing_apex_time_s, 0.8 * T)
-        if elapsed < t_apex:
-            return hermite(z_start, 0.0, z_apex, 0.0, t_apex, elapsed)
-        if elapsed < T:
-            return hermite(z_apex, 0.0, z_land, -cfg.touchdown_speed_mps, T - t_apex, elapsed - t_apex)
-        return z_land - cfg.touchdown_speed_mps * (elapsed - T), -cfg.touchdown_speed_mps, 0.0
+        z_ground = float(np.mean(self.qp.p_points[list(self.foot_points(self.state.stance)), 2]))
+        return swing_height(z_start, z_ground, elapsed, T, cfg.swing_apex_m, cfg.swing_apex_time_s,
+                            cfg.touchdown_depth_m, cfg.touchdown_speed_mps)
 
     def diagnostics(self) -> dict:
-        times = np.array(self.stats["solve_time_s"]) if self.stats["solve_time_s"] else np.zeros(1)
-        return {"qp_solves": self.stats["solves"], "qp_failures": self.stats["failures"],
-                "plan_failures": self.stats["plan_failures"], "steps": self.stats["steps"],
-                "early_touchdowns": self.stats["early_touchdowns"], "late_touchdowns": self.stats["late_touchdowns"],
-                "shortened_steps": self.stats["shortened_steps"],
-                "qp_solve_time_mean_s": float(times.mean()), "qp_solve_time_p99_s": float(np.percentile(times, 99)),
+        st = self.state.stats
+        return {**qp_diagnostics(st["solves"], st["failures"], st["solve_time_s"]),
+                **{k: st[k] for k in ("plan_failures", "steps", "early_touchdowns", "late_touchdowns", "shortened_steps")},
                 "uses_privileged_state": True}

@@ -48,7 +48,7 @@ def lipm_com(t_s: float, c0: np.ndarray, v0: np.ndarray, p: np.ndarray, w: float
 
 @dataclass(frozen=True)
 class StepConfig:
-    """Gait and reachability (public BRUCE walking controller values, FACTS.md)."""
+    """Gait and reachability (values of Westwood Robotics' public BRUCE-OP walking controller)."""
 
     z0_m: float = 0.39
     step_time_s: float = 0.22

@@ -1,6 +1,1 @@
-"""Whole-body QP on Pinocchio's dynamics; registers controller ``wbc_balance``."""
-
-from controllers import registry
-from controllers.wbc.balance import WbcBalanceController
-
-registry.register("wbc_balance", WbcBalanceController, overwrite=True)
+"""Whole-body QP on Pinocchio's dynamics (controller ``wbc_balance`` in controllers.registry)."""

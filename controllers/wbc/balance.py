@@ -7,7 +7,6 @@ of the nominal pose (a safe torque command), is counted and never raises.
 
 from __future__ import annotations
 
-
 import mujoco
 import numpy as np
 
@@ -32,6 +31,19 @@ def arm_servo_torque(model: mujoco.MjModel, index: RobotIndex, qpos: np.ndarray,
     return tau
 
 
+def pd_hold_torque(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """The safe command of the model-based controllers when a QP fails: a PD hold of the
+    nominal leg pose with the paper's joint gains, clamped at the torque limit."""
+    return np.clip(KP_LEG * (NOMINAL_LEG_Q - q) - KD_LEG * qd, -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM)
+
+
+def qp_diagnostics(solves: int, failures: int, solve_times_s: list) -> dict:
+    """Counters and solve times of a QP-based controller (MPC and WBC report the same keys)."""
+    times = np.array(solve_times_s) if solve_times_s else np.zeros(1)
+    return {"qp_solves": solves, "qp_failures": failures, "qp_solve_time_mean_s": float(times.mean()),
+            "qp_solve_time_p99_s": float(np.percentile(times, 99))}
+
+
 class WbcBalanceController:
     name = "wbc_balance"
     command_mode = "torque"
@@ -40,7 +52,8 @@ class WbcBalanceController:
 
     def __init__(self, control_period_s: float = 0.002, solver: str = "osqp", com_kp: float = 60.0,
                  com_kd: float = 12.0, ori_kp: float = 80.0, ori_kd: float = 12.0, posture_kp: float = 40.0,
-                 posture_kd: float = 4.0):
+                 posture_kd: float = 4.0, com_weight: float = 100.0, ori_weight: float = 10.0,
+                 posture_weight: float = 0.1):
         self.control_period_s = control_period_s
         self.mj = load_model()
         self.index = RobotIndex.of(self.mj)
@@ -48,7 +61,8 @@ class WbcBalanceController:
         self.leg_v = self.index.leg_dof  # MuJoCo dof indices == Pinocchio v indices
         self.qp = WholeBodyQP(self.robot, self.leg_v, WbcConfig(solver=solver), joint_damping=self.mj.dof_damping.copy())
         self.gains = dict(com_kp=com_kp, com_kd=com_kd, ori_kp=ori_kp, ori_kd=ori_kd, posture_kp=posture_kp,
-                          posture_kd=posture_kd)
+                          posture_kd=posture_kd, com_weight=com_weight, ori_weight=ori_weight,
+                          posture_weight=posture_weight)
         self.arm_ctrl = np.zeros(self.mj.nu)
         self.arm_ctrl[self.index.arm_act] = NOMINAL_ARM_Q
         self.stats = {"solves": 0, "failures": 0, "solve_time_s": []}
@@ -61,10 +75,6 @@ class WbcBalanceController:
         self.com_target = np.array([support[0], support[1], self.qp.com[2]])
         self.stats = {"solves": 0, "failures": 0, "solve_time_s": []}
 
-    def fallback(self, obs: Observation) -> np.ndarray:
-        """Safe command: PD hold of the nominal leg pose with the paper's gains."""
-        return np.clip(KP_LEG * (NOMINAL_LEG_Q - obs.q) - KD_LEG * obs.qd, -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM)
-
     def act(self, obs: Observation) -> np.ndarray:
         g = self.gains
         priv = obs.privileged
@@ -73,8 +83,8 @@ class WbcBalanceController:
         qp.update(q, v)
         com_acc = g["com_kp"] * (self.com_target - qp.com) - g["com_kd"] * qp.com_vel
         posture = g["posture_kp"] * (NOMINAL_LEG_Q - obs.q) - g["posture_kd"] * obs.qd
-        tasks = [qp.com_task(com_acc, 100.0), qp.upright_task(g["ori_kp"], g["ori_kd"], 10.0),
-                 qp.posture_task(self.leg_v, posture, 0.1)]
+        tasks = [qp.com_task(com_acc, g["com_weight"]), qp.upright_task(g["ori_kp"], g["ori_kd"], g["ori_weight"]),
+                 qp.posture_task(self.leg_v, posture, g["posture_weight"])]
         tau_ext = arm_servo_torque(self.mj, self.index, priv.qpos, priv.qvel, self.arm_ctrl)
         problem = qp.build(tasks, np.ones(4, dtype=bool), tau_ext)
         sol = qp.solve(problem, tau_ext)
@@ -82,10 +92,8 @@ class WbcBalanceController:
         self.stats["solve_time_s"].append(sol.solve_time_s)
         if not sol.ok:
             self.stats["failures"] += 1
-            return self.fallback(obs)
+            return pd_hold_torque(obs.q, obs.qd)
         return np.clip(sol.tau[self.leg_v - 6], -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM)
 
     def diagnostics(self) -> dict:
-        times = np.array(self.stats["solve_time_s"]) if self.stats["solve_time_s"] else np.zeros(1)
-        return {"qp_solves": self.stats["solves"], "qp_failures": self.stats["failures"],
-                "qp_solve_time_mean_s": float(times.mean()), "qp_solve_time_p99_s": float(np.percentile(times, 99))}
+        return qp_diagnostics(self.stats["solves"], self.stats["failures"], self.stats["solve_time_s"])

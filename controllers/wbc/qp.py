@@ -190,6 +190,7 @@ class WholeBodyQP:
         cfg = self.cfg
         start = time.perf_counter()
         kwargs = {"eps_abs": cfg.eps, "eps_rel": cfg.eps, "polish": True, "verbose": False} if cfg.solver == "osqp" else {"eps_abs": cfg.eps}
+        status = "infeasible or not solved"
         try:
             with warnings.catch_warnings():  # dense-to-sparse conversion notes and solver status warnings
                 warnings.simplefilter("ignore")
@@ -201,7 +202,7 @@ class WholeBodyQP:
         elapsed = time.perf_counter() - start
         if not found or x is None or not np.all(np.isfinite(x)):
             self._warm = None
-            return WbcSolution(False, locals().get("status", "infeasible or not solved"), np.zeros(self.nv),
+            return WbcSolution(False, status, np.zeros(self.nv),
                                np.zeros((N_POINTS, 3)), np.zeros(self.nv - 6), elapsed)
         self._warm = x
         qdd, f = x[: self.nv], x[self.nv :]
