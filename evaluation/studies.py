@@ -30,7 +30,7 @@ import numpy as np
 
 from controllers.eco_policy.algorithms import AlgoConfig
 from controllers.eco_policy.env import EnvConfig
-from evaluation.curves import read_progress
+from controllers.eco_policy.curves import read_progress
 
 MIRROR_LIMIT = AlgoConfig.mirror_limit
 EPISODE_S = EnvConfig.episode_length_s

@@ -10,3 +10,19 @@ def test_every_default_solver_is_available():
     defaults = {WbcConfig().solver} | set(bench.DEFAULT_SOLVERS.split(","))
     missing = defaults - set(qpsolvers.available_solvers)
     assert not missing, f"solvers used by default but not installed: {sorted(missing)} (declare them in pyproject.toml)"
+
+
+def test_imports_run_one_way_sim_then_controllers_then_evaluation():
+    """sim/ imports neither controllers/ nor evaluation/; controllers/ does not import evaluation/."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    wrong = []
+    for layer, above in (("sim", ("controllers", "evaluation")), ("controllers", ("evaluation",))):
+        for path in (root / layer).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                         else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+                wrong += [f"{path.relative_to(root)} imports {n}" for n in names if n.split(".")[0] in above]
+    assert not wrong, wrong

@@ -1,5 +1,7 @@
 """The training environment shares the harness's physics, PD law, clamp and energy metric."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -59,9 +61,18 @@ def test_vectorized_step_shapes_and_resets():
     env = BruceVecEnv(cfg, seed=1)
     obs, critic = env.reset()
     assert obs.shape == (8, 15 * spec.OBS_FRAME) and critic.shape == (8, 3 * spec.CRITIC_FRAME)
+    start = env.episode_step.copy()
+    assert len(set(start)) > 1  # episode clocks start spread over the episode
+    ends = np.zeros(8, dtype=int)
     for _ in range(5):
         obs, critic, reward, cost, fallen, timed_out, info = env.step(np.zeros((8, 10)))
-    assert timed_out.all() and (env.episode_step == 0).all()  # 5 steps of 10 ms = 0.05 s: time-out and reset
+        ends += timed_out
+    assert (ends == 1).all()  # 5 steps of 10 ms = 0.05 s: every robot timed out (and reset) once
+    assert (env.episode_step == start).all()
+    lockstep = BruceVecEnv(dataclasses.replace(cfg, spread_episode_starts=False), seed=1)
+    lockstep.reset()
+    assert (lockstep.episode_step == 0).all()
+    lockstep.close()
     assert np.isfinite(obs).all() and np.isfinite(reward).all() and (cost >= 0).all()
     assert set(info["terms"]) == set(cfg.reward_scales())
     env.close()

@@ -32,7 +32,8 @@ def env_rollout(seconds: float, restart_at_s: float):
     policy, raw = load_checkpoint(CHECKPOINT)
     cfg = config_from_dict({k: v for k, v in raw.items() if k not in ("reference_scale", "assist_scale", "robust_scale")})
     env_cfg = dataclasses.replace(cfg.env, num_envs=1, nthread=1, physics_dt_s=0.001, command_vx_mps=(SPEED, SPEED),
-                                  randomization=Randomization.off(), perturbations=Perturbations.off(), noise=ObsNoise.off())
+                                  randomization=Randomization.off(), perturbations=Perturbations.off(), noise=ObsNoise.off(),
+                                  spread_episode_starts=False)  # the harness starts each episode at clock 0
     env = BruceVecEnv(env_cfg, seed=0)
     obs, _ = env.reset()
     frames, stacks, actions = [], [], []

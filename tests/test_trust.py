@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from evaluation import compare, push
-from sim import view
+from evaluation import view
 
 BASE = ["--controllers", "stand", "--speeds", "0.1", "--runs", "2", "--duration", "2", "--warmup", "1", "--jobs", "1"]
 

@@ -58,7 +58,7 @@ def test_a_video_of_any_training_run_renders_the_robot(tmp_path, capsys):
     from PIL import Image
 
     from controllers.eco_policy.train import main as train_main
-    from sim.view import main as view_main
+    from evaluation.view import main as view_main
 
     run = tmp_path / "run"
     assert train_main(["--algo", "ppo", "--iterations", "1", "--num-envs", "16", "--steps-per-env", "4",

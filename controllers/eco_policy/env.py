@@ -160,6 +160,11 @@ class EnvConfig:
     fall: FallCriteria = field(default_factory=FallCriteria)
     nthread: int = 2
     """Threads of MuJoCo's batched rollout (the trainer also gives torch this many)."""
+    spread_episode_starts: bool = True
+    """At the first reset, each robot's episode clock starts at a random point of the episode
+    (legged_gym does the same): otherwise robots that do not fall time out together and every
+    iteration's batch comes from the same 0.24 s slice of the episode and of the gait clock; a
+    walking ECO policy trained that way at nominal physics drifted to 2.9x its commanded speed."""
 
     def __post_init__(self):
         ratio = self.policy_dt_s / self.physics_dt_s
@@ -278,6 +283,8 @@ class BruceVecEnv:
     # ------------------------------------------------------------------ resets
     def reset(self) -> tuple[np.ndarray, np.ndarray]:
         self._reset_envs(np.arange(self.num_envs))
+        if self.cfg.spread_episode_starts:
+            self.episode_step[:] = self.rng.integers(0, self.cfg.episode_steps, self.num_envs)
         return self._observe(np.arange(self.num_envs), fill_history=True)
 
     def _randomize_model(self, i: int) -> None:

@@ -18,12 +18,12 @@ import sys
 from pathlib import Path
 
 from controllers.eco_policy.algorithms import AlgoConfig
+from controllers.eco_policy.curves import plot_runs, read_progress
 
 import torch
 
 from controllers.eco_policy.policy import load_checkpoint
 from controllers.registry import CHECKPOINT_DIR
-from evaluation.curves import plot_runs, read_progress
 
 
 def milestones(progress: dict[str, list[float]], episode_length_s: float) -> list[tuple[str, int]]:

@@ -1,6 +1,6 @@
 """Harness overhead: physics steps per second through run_episode (stand) vs raw mj_step.
 
-    python -m sim.bench [--seconds 10]
+    python -m evaluation.bench [--seconds 10]
 
 Both are measured in this one run on the same model; the last line is their ratio.
 """
@@ -32,7 +32,7 @@ def harness_steps_per_s(sim: Simulation, seconds: float) -> float:
 
 
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog="python -m evaluation.bench", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement")
     p.add_argument("--repeats", type=int, default=3, help="best of this many")
