@@ -9,8 +9,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from controllers.eco_policy.algorithms import AlgoConfig
-from controllers.eco_policy.curves import plot_runs
+from controllers.eco_policy.training.algorithms import AlgoConfig
+from controllers.eco_policy.training.curves import plot_runs
 
 
 def main(argv=None) -> int:

@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.eco_policy.algorithms import AlgoConfig
-from controllers.eco_policy.env import EnvConfig
-from controllers.eco_policy.curves import read_progress
+from controllers.eco_policy.training.algorithms import AlgoConfig
+from controllers.eco_policy.training.env import EnvConfig
+from controllers.eco_policy.training.curves import read_progress
 
 MIRROR_LIMIT = AlgoConfig.mirror_limit
 EPISODE_S = EnvConfig.episode_length_s

@@ -7,7 +7,7 @@ multiplier lambda* = -dE[r]/dmu at mu* = 2 (2 - mu*) = 2."""
 import pytest
 import torch
 
-from controllers.eco_policy.algorithms import AlgoConfig, Batch, ConstrainedPPO, gae
+from controllers.eco_policy.training.algorithms import AlgoConfig, Batch, ConstrainedPPO, gae
 from controllers.eco_policy.networks import ActorCritic
 
 LIMIT, SIGMA, BATCH = 1.0, 0.3, 512

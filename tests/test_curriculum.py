@@ -6,9 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from controllers.eco_policy import curriculum as C
+from controllers.eco_policy.training import curriculum as C
 from controllers.eco_policy import spec
-from controllers.eco_policy.env import BruceVecEnv, EnvConfig, ObsNoise, Perturbations, Randomization
+from controllers.eco_policy.training.env import BruceVecEnv, EnvConfig
+from controllers.eco_policy.training.randomization import ObsNoise, Perturbations, Randomization
 from sim.rotations import quat_from_euler_xyz
 from controllers.eco_policy.policy import CheckpointError, PolicyController
 from controllers.eco_policy.train import main as train_main

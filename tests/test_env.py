@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from controllers.eco_policy import spec
-from controllers.eco_policy.env import BruceVecEnv, EnvConfig, ObsNoise, Perturbations, Randomization
+from controllers.eco_policy.training.env import BruceVecEnv, EnvConfig
+from controllers.eco_policy.training.randomization import ObsNoise, Perturbations, Randomization
 from sim.harness import EpisodeConfig, run_episode
 from sim.metrics import motor_energy
 from sim.robot import NOMINAL_LEG_Q

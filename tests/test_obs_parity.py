@@ -8,9 +8,10 @@ import numpy as np
 import torch
 
 from controllers.eco_policy import spec
-from controllers.eco_policy.env import BruceVecEnv, ObsNoise, Perturbations, Randomization
+from controllers.eco_policy.training.env import BruceVecEnv
+from controllers.eco_policy.training.randomization import ObsNoise, Perturbations, Randomization
 from controllers.eco_policy.policy import PolicyController, checkpoints_for, load_checkpoint
-from controllers.eco_policy.train import config_from_dict
+from controllers.eco_policy.training.config import config_from_dict
 from sim.harness import EpisodeConfig, Simulation, VelocityCommand, run_episode
 
 CHECKPOINT = checkpoints_for("ppo")[0]  # the committed PPO policy

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from controllers.eco_policy import rewards as R
+from controllers.eco_policy.training import rewards as R
 from controllers.eco_policy import spec
 
 

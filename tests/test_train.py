@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from controllers.eco_policy.algorithms import ALGORITHMS
+from controllers.eco_policy.training.algorithms import ALGORITHMS
 from controllers.eco_policy.policy import CheckpointError, PolicyController, export, load_checkpoint
 from controllers.eco_policy.train import main as train_main
 from sim.harness import EpisodeConfig, VelocityCommand, run_episode
@@ -176,8 +176,9 @@ def test_bench_prints_every_layer_and_the_machine_readable_last_line(capsys):
 
 
 def test_every_config_field_is_a_flag_with_its_default_and_sets_the_config(tmp_path, capsys):
-    from controllers.eco_policy.config_fields import leaf_fields
-    from controllers.eco_policy.train import SET_BY_FLAGS, TrainConfig, make_parser
+    from controllers.eco_policy.training.config_fields import leaf_fields
+    from controllers.eco_policy.training.cli import SET_BY_FLAGS, make_parser
+    from controllers.eco_policy.training.config import TrainConfig
 
     text = make_parser().format_help()
     for name, default, doc in leaf_fields(TrainConfig()):

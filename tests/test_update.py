@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from controllers.eco_policy import spec
-from controllers.eco_policy.algorithms import AlgoConfig, Batch, ConstrainedPPO
+from controllers.eco_policy.training.algorithms import AlgoConfig, Batch, ConstrainedPPO
 from controllers.eco_policy.networks import ActorCritic
 
 OBS, CRITIC_OBS, SAMPLES = 3 * spec.OBS_FRAME, 70, 2048

@@ -17,8 +17,8 @@ import shutil
 import sys
 from pathlib import Path
 
-from controllers.eco_policy.algorithms import AlgoConfig
-from controllers.eco_policy.curves import plot_runs, read_progress
+from controllers.eco_policy.training.algorithms import AlgoConfig
+from controllers.eco_policy.training.curves import plot_runs, read_progress
 
 import torch
 

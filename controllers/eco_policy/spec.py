@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from controllers.eco_policy.curriculum import bound_residual
+from controllers.eco_policy.training.curriculum import bound_residual
 from sim.robot import LEG_JOINT_KINDS, NOMINAL_LEG_Q
 
 OBS_FRAME = 40

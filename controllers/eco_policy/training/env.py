@@ -12,18 +12,19 @@ Time-outs (24 s) are reported separately from falls so the learner can bootstrap
 from __future__ import annotations
 
 import copy
-import dataclasses
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 from mujoco import rollout
 
-from controllers.eco_policy import rewards as R
 from controllers.eco_policy import spec
-from controllers.eco_policy.curriculum import Assist, assist_wrench
+from controllers.eco_policy.training import rewards as R
+from controllers.eco_policy.training.curriculum import Assist, assist_wrench
+from controllers.eco_policy.training.randomization import (
+    ObsNoise, Perturbations, Randomization, ramped, scaled_noise, scaled_perturbations,
+)
 from sim.harness import FallCriteria, fall_flags
-from sim.physics import PAPER_NOISE_1SIGMA
 from sim.rotations import cos_tilt, euler_xyz, quat_from_euler_xyz, rotate, rotate_inverse
 from sim.robot import (
     KD_LEG, KP_LEG, LEG_JOINT_KINDS, NOMINAL_ARM_Q, NOMINAL_LEG_Q, RobotIndex, load_model, nominal_qpos,
@@ -33,89 +34,6 @@ from sim.robot import (
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL
 PUSH_CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
-
-
-@dataclass(frozen=True)
-class Randomization:
-    """The paper's domain randomization table; each term can be switched off (None)."""
-
-    payload_kg: tuple | None = (-0.5, 0.5)
-    """Mass added to the base (kg)."""
-    com_shift_m: tuple | None = (-0.05, 0.05)
-    """Shift of the base's centre of mass along x and y (m)."""
-    floor_friction: tuple | None = (0.1, 2.0)
-    """Sliding friction coefficient of the floor."""
-    restitution: tuple | None = (0.0, 0.5)
-    """MuJoCo has soft contacts: modelled as contact damping ratio 1 - restitution."""
-    motor_strength: tuple | None = (0.9, 1.1)
-    """Factor on the leg motors' torque."""
-    joint_friction_nm: tuple | None = (0.02, 0.05)
-    """The paper's "joint friction [0.02, 0.05]", read as friction loss in Nm."""
-    armature_add: tuple | None = (0.0, 0.01)
-    """Armature added to the leg joints (kg m^2)."""
-    action_delay_s: tuple | None = (0.0, 0.01)
-    """Delay of a new joint target (s), in whole physics steps."""
-    kp_factor: tuple | None = (0.9, 1.1)
-    """Factor on the PD stiffness."""
-    kd_factor: tuple | None = (0.9, 1.1)
-    """Factor on the PD damping."""
-    init_euler_rad: float = 0.1
-    """Initial roll / pitch / yaw drawn from +-this (rad)."""
-
-    @staticmethod
-    def off() -> "Randomization":
-        return Randomization(None, None, None, None, None, None, None, None, None, None, 0.0)
-
-    @property
-    def needs_model_copies(self) -> bool:
-        return any(v is not None for v in (self.payload_kg, self.com_shift_m, self.floor_friction, self.restitution,
-                                           self.motor_strength, self.joint_friction_nm, self.armature_add,
-                                           self.kp_factor, self.kd_factor))
-
-
-@dataclass(frozen=True)
-class Perturbations:
-    """Training pushes (paper): forces every 2 s for 0.001 s up to 100 N per axis;
-    base velocity impulses every 4 s up to 0.2 m/s and 0.4 rad/s."""
-
-    push_interval_s: float | None = 2.0
-    """Time between pushes (s); none: no pushes."""
-    push_force_n: float = 100.0
-    """Largest push force per horizontal axis (N)."""
-    push_torque_nm: float = 0.0
-    """Largest push torque per axis (Nm)."""
-    push_duration_s: float = 0.001
-    """Push duration (s)."""
-    impulse_interval_s: float | None = 4.0
-    """Time between base velocity impulses (s); none: no impulses."""
-    impulse_lin_mps: float = 0.2
-    """Largest horizontal velocity change per axis of an impulse (m/s)."""
-    impulse_ang_radps: float = 0.4
-    """Largest angular velocity change per axis of an impulse (rad/s)."""
-
-    @staticmethod
-    def off() -> "Perturbations":
-        return Perturbations(push_interval_s=None, impulse_interval_s=None)
-
-
-@dataclass(frozen=True)
-class ObsNoise:
-    """Gaussian (1 sigma) observation noise (paper's table) and a per-episode roll/pitch bias."""
-
-    q_rad: float = PAPER_NOISE_1SIGMA["q_rad"]
-    """Joint angle noise (rad, 1 sigma)."""
-    qd_radps: float = PAPER_NOISE_1SIGMA["qd_radps"]
-    """Joint velocity noise (rad/s, 1 sigma)."""
-    ang_vel_radps: float = PAPER_NOISE_1SIGMA["ang_vel_radps"]
-    """Base angular velocity noise (rad/s, 1 sigma)."""
-    euler_rad: float = PAPER_NOISE_1SIGMA["euler_rad"]
-    """Roll / pitch noise (rad, 1 sigma)."""
-    euler_bias_rad: float = 0.1
-    """Per-episode roll / pitch bias drawn from +-this (rad)."""
-
-    @staticmethod
-    def off() -> "ObsNoise":
-        return ObsNoise(0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -185,23 +103,6 @@ class EnvConfig:
         scales = dict(R.REWARD_SETS[self.reward_set].scales)
         scales.update(dict(self.reward_scales_override))
         return scales
-
-
-def ramped(bounds: tuple, nominal, scale: float) -> tuple:
-    """The range (lo, hi) shrunk towards the nominal value: scale 1 = (lo, hi), 0 = nominal."""
-    lo, hi = bounds
-    return nominal + scale * (np.asarray(lo) - nominal), nominal + scale * (np.asarray(hi) - nominal)
-
-
-def scaled_noise(noise: ObsNoise, scale: float) -> ObsNoise:
-    return noise if scale == 1.0 else ObsNoise(*(scale * v for v in dataclasses.astuple(noise)))
-
-
-def scaled_perturbations(pert: Perturbations, scale: float) -> Perturbations:
-    if scale == 1.0:
-        return pert
-    return dataclasses.replace(pert, push_force_n=scale * pert.push_force_n, push_torque_nm=scale * pert.push_torque_nm,
-                               impulse_lin_mps=scale * pert.impulse_lin_mps, impulse_ang_radps=scale * pert.impulse_ang_radps)
 
 
 class BruceVecEnv:

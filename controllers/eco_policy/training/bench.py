@@ -1,0 +1,141 @@
+"""Where the training time goes: policy steps per second of each layer, on one batch, in one run.
+
+    python -m controllers.eco_policy.bench [--num-envs 1024] [--seconds 5] [--iterations 3]
+
+For 2 ms and 1 ms physics, with every term on (randomization, pushes, observation noise):
+
+- physics ceiling: plain ``mj_step`` of the training model on standing robots in one thread,
+  times the cores this process may use, as policy steps (physics steps / substeps);
+- ``mujoco.rollout`` of the whole batch (the environment's own call, constant controls);
+- the environment: ``BruceVecEnv.step`` with the policy's inference;
+- the whole training iteration (collection and the ECO update with its mirror cost).
+
+It prints the time split of one iteration (physics, observation / reward / resets,
+inference, update); the last line reads
+``whole loop 2 ms: <N> policy steps/s, ratio <R> of the physics ceiling``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import torch
+
+from controllers.eco_policy.training.env import BruceVecEnv
+from controllers.eco_policy.training.cli import build_config, make_parser
+from controllers.eco_policy.training.trainer import Trainer, make_policy
+
+
+def _timed(fn, seconds: float) -> float:
+    """Calls per second of ``fn`` over at least ``seconds`` (after one warm-up call)."""
+    fn()
+    calls, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        fn()
+        calls += 1
+    return calls / (time.perf_counter() - start)
+
+
+def physics_ceiling(env: BruceVecEnv, seconds: float, cores: int) -> float:
+    """Policy steps/s of plain mj_step on a standing robot, times ``cores``."""
+    model, data = env.model, mujoco.MjData(env.model)
+    mujoco.mj_setState(model, data, env.nominal_state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    data.ctrl[env.index.leg_act] = env.targets[0]
+    data.ctrl[env.index.arm_act] = env.arm_ctrl
+    per_call = 100
+    rate = _timed(lambda: [mujoco.mj_step(model, data) for _ in range(per_call)], seconds) * per_call
+    return rate * cores / env.cfg.substeps
+
+
+def rollout_rate(env: BruceVecEnv, seconds: float) -> float:
+    ctrl = np.zeros((env.num_envs, env.cfg.substeps, env.model.nu))
+    ctrl[:, :, env.index.leg_act] = env.targets[:, None, :]
+    ctrl[:, :, env.index.arm_act] = env.arm_ctrl
+    state = env.state.copy()
+    return _timed(lambda: env._rollout.rollout(env.models, env.datas, state, ctrl), seconds) * env.num_envs
+
+
+def env_rates(env: BruceVecEnv, policy, seconds: float) -> tuple[float, float]:
+    """(environment steps/s with inference, inference calls/s) on the batch."""
+    obs = {"x": env.reset()[0]}
+
+    def infer():
+        with torch.no_grad():
+            return policy.distribution(torch.from_numpy(obs["x"])).sample().numpy()
+
+    def step():
+        obs["x"] = env.step(infer())[0]
+
+    return _timed(step, seconds) * env.num_envs, _timed(infer, seconds)
+
+
+def bench(physics_dt_s: float, num_envs: int, seconds: float, iterations: int, threads: int) -> dict:
+    # the trainer's own defaults (the recipe), with every robustness term on at full scale
+    args = make_parser().parse_args(["--algo", "eco", "--robust", "--robust-start", "1", "--num-envs", str(num_envs),
+                                     "--physics-dt", str(physics_dt_s), "--threads", str(threads),
+                                     "--iterations", str(iterations + 1), "--save-every", str(10 ** 9)])
+    cfg = build_config(args)
+    cfg = dataclasses.replace(cfg, curriculum=dataclasses.replace(cfg.curriculum, enabled=False))  # wheels off
+    env_cfg = cfg.env
+    cores = len(os.sched_getaffinity(0))
+    env = BruceVecEnv(env_cfg, seed=0)
+    env.reset()
+    policy = make_policy(cfg, env.num_obs, env.num_critic_obs)
+    out = {"ceiling": physics_ceiling(env, seconds, cores), "rollout": rollout_rate(env, seconds)}
+    out["env"], inference_per_s = env_rates(env, policy, seconds)
+    env.close()
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = Trainer(cfg, Path(tmp) / "run")
+        trainer.step()  # warm-up
+        start = time.perf_counter()
+        for _ in range(iterations):
+            trainer.step()
+        per_iteration_s = (time.perf_counter() - start) / iterations
+        start = time.perf_counter()
+        trainer.collect()
+        collect_s = time.perf_counter() - start
+        trainer.env.close()
+    steps = cfg.steps_per_env * num_envs
+    out["loop"] = steps / per_iteration_s
+    physics_s = steps / out["rollout"]
+    inference_s = cfg.steps_per_env / inference_per_s
+    out["split_s"] = {"physics": physics_s, "observation, reward, resets": max(collect_s - physics_s - inference_s, 0.0),
+                      "inference": inference_s, "update": max(per_iteration_s - collect_s, 0.0),
+                      "iteration": per_iteration_s}
+    return out
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.bench", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--num-envs", type=int, default=1024, help="environments in the batch")
+    p.add_argument("--seconds", type=float, default=5.0, help="measuring time per layer [s]")
+    p.add_argument("--iterations", type=int, default=3, help="training iterations timed per physics step")
+    p.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)), help="physics and torch threads")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    results = {}
+    for dt in (0.002, 0.001):
+        r = results[dt] = bench(dt, args.num_envs, args.seconds, args.iterations, args.threads)
+        name = f"{dt * 1000:g} ms"
+        print(f"physics {name}, {args.num_envs} envs, {args.threads} threads (policy steps/s):")
+        for key, label in (("ceiling", "physics ceiling (mj_step x cores)"), ("rollout", "mujoco.rollout of the batch"),
+                           ("env", "environment + inference"), ("loop", "whole training iteration")):
+            print(f"  {label:36s} {r[key]:9.0f}   ratio to ceiling {r[key] / r['ceiling']:.3f}")
+        split = r["split_s"]
+        total = split["iteration"]
+        print("  one iteration: " + ", ".join(f"{k} {v:.2f} s ({100 * v / total:.0f} %)" for k, v in split.items()
+                                              if k != "iteration") + f", total {total:.2f} s")
+    r = results[0.002]
+    print(f"whole loop 2 ms: {r['loop']:.0f} policy steps/s, ratio {r['loop'] / r['ceiling']:.3f} of the physics ceiling")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,285 @@
+"""Train PPO (energy penalty), ECO (PPO-Lagrangian), P3O, IPO or CRPO on BRUCE.
+
+    python -m controllers.eco_policy.train --algo eco --speed 0.1 --energy-threshold 60 \
+        --num-envs 1024 --iterations 1500 --seed 0 --out runs/eco_v0.10
+    python -m controllers.eco_policy.train --resume runs/eco_v0.10 --iterations 2000
+
+Writes into --out: config.json (the resolved configuration), progress.csv (one row per
+iteration), TensorBoard events, checkpoint.pt (the policy: small, what the controller
+loads) and resume.pt (everything needed to continue exactly: optimizer, multipliers,
+environment state, random generators). Both are rewritten atomically every --save-every
+iterations and at the end; each checkpoint is also kept as snapshots/itNNNNN.pt, so that
+any saved iteration can be evaluated or packaged later. Phase changes made at --resume
+are appended to phases.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from controllers.eco_policy.policy import CheckpointError
+from controllers.eco_policy.training import curriculum as C
+from controllers.eco_policy.training.algorithms import ALGORITHMS, AlgoConfig
+from controllers.eco_policy.training.config import (
+    DEFAULT_ENERGY_COEF, DEFAULT_SPEED_RANGE, TrainConfig, config_from_dict, energy_schedule_w, energy_threshold_j_for,
+    robust_env, robustness_on,
+)
+from controllers.eco_policy.training.config_fields import add_config_flags, given_fields, replace_fields
+from controllers.eco_policy.training.env import EnvConfig
+from controllers.eco_policy.training.trainer import Trainer
+
+
+def build_config(args) -> TrainConfig:
+    lo, hi = (args.speed, args.speed) if args.speed is not None else (args.speed_range or DEFAULT_SPEED_RANGE)
+    threshold_j = args.energy_threshold if args.energy_threshold is not None else energy_threshold_j_for(0.5 * (lo + hi))
+    episode_s = given_fields(args).get("env.episode_length_s", EnvConfig.episode_length_s)
+    coef = DEFAULT_ENERGY_COEF if args.energy_coef is None else args.energy_coef
+    overrides = (("energy", -coef),) if args.algo == "ppo" and coef else ()
+    env = robust_env(EnvConfig(
+        num_envs=args.num_envs, physics_dt_s=args.physics_dt, command_vx_mps=(lo, hi), command_vy_mps=args.vy_range,
+        command_yaw_radps=args.yaw_rate_range, reward_set=args.reward_set, reward_scales_override=overrides,
+        episode_length_s=episode_s, nthread=args.threads, obs_frames=args.obs_frames,
+        residual_margin_rad=args.residual_margin,
+        assist=C.Assist(args.assist_kp, args.assist_kd, args.assist_velocity_gain),
+    ), args.robust)
+    init_std = AlgoConfig.init_std if args.init_std is None else args.init_std
+    algo = AlgoConfig(algo=args.algo, energy_limit_w=threshold_j / episode_s, learning_rate=args.learning_rate,
+                      init_std=init_std, lambda_lr=args.lambda_lr, actor_hidden=tuple(args.actor_hidden),
+                      critic_hidden=tuple(args.critic_hidden), cost_critic=args.cost_critic)
+    start_weight = args.start_weight if args.start_weight is not None else (0.0 if args.init_from else
+                                                                           C.Curriculum.start_weight)
+    curriculum = dataclasses.replace(C.Curriculum(enabled=not args.no_curriculum, start_weight=start_weight),
+                                     **flag_overrides(args, GATE_FLAGS))
+    schedule = energy_schedule_w(args.energy_schedule, episode_s)
+    return TrainConfig(env=env, algo=algo, iterations=args.iterations, steps_per_env=args.steps_per_env, seed=args.seed,
+                       save_every=args.save_every, reference_fade=tuple(args.reference_fade), curriculum=curriculum,
+                       init_from=str(Path(args.init_from).resolve()) if args.init_from else "",
+                       critic_warmup_iterations=args.critic_warmup, bc_weight=args.bc_weight,
+                       bc_until_iteration=args.bc_until, freeze_obs_norm=bool(args.init_from),
+                       keep_start_std=bool(args.init_from) and args.init_std is None,
+                       energy_limit_schedule=schedule, robust_ramp=C.RobustRamp(**flag_overrides(args, RAMP_FLAGS)))
+
+
+GATE_FLAGS = {  # flag: (Curriculum field, help)
+    "fade_step": ("step", "decrease of w per iteration that passes the gate"),
+    "gate_fall_s": ("min_time_between_falls_s", "gate: minimum mean time between falls [s]"),
+    "gate_contact": ("min_contact_number", "gate: minimum foot-contact-number term"),
+    "gate_speed_ratio": ("min_speed_ratio", "gate: minimum mean forward speed / mean commanded speed"),
+}
+RAMP_FLAGS = {  # flag: (RobustRamp field, help)
+    "robust_start": ("start_scale", "robustness scale r when the --robust phase begins (1 = all at once)"),
+    "robust_step": ("step", "increase of r per iteration that passes the robustness gate"),
+    "robust_gate_fall_s": ("min_time_between_falls_s", "robustness gate: minimum mean time between falls [s]"),
+    "robust_gate_speed_ratio": ("min_speed_ratio", "robustness gate: minimum mean forward speed / mean commanded speed"),
+    "robust_backoff_s": ("backoff_below_s", "r drops by the step after an iteration whose time between falls is below this [s] (0: never)"),
+}
+
+
+def add_override_flags(p: argparse.ArgumentParser, flags: dict, defaults) -> None:
+    """Optional float flags that override fields of a config dataclass (None = keep its value);
+    they apply to a fresh run and, as a recorded phase change, at --resume."""
+    for flag, (field, what) in flags.items():
+        p.add_argument("--" + flag.replace("_", "-"), type=float, default=None,
+                       help=f"{what} (default {getattr(defaults, field):g}; also at --resume)")
+
+
+def flag_overrides(args, flags: dict) -> dict:
+    """Config fields given on the command line, by field name."""
+    return {field: getattr(args, flag) for flag, (field, _) in flags.items() if getattr(args, flag) is not None}
+
+
+def _numbers(count: int):
+    def parse(text: str) -> tuple:
+        try:
+            parts = tuple(float(x) for x in text.split(","))
+        except ValueError:
+            parts = ()
+        if len(parts) != count or not all(math.isfinite(v) for v in parts):
+            raise argparse.ArgumentTypeError(f"expected {count} comma-separated finite numbers, got {text!r}")
+        return parts
+    return parse
+
+
+_pair = _numbers(2)
+
+
+SET_BY_FLAGS = (
+    "iterations", "steps_per_env", "seed", "save_every", "reference_fade", "init_from", "keep_start_std",
+    "critic_warmup_iterations", "bc_weight", "bc_until_iteration", "freeze_obs_norm", "energy_limit_schedule",
+    "env.num_envs", "env.physics_dt_s", "env.obs_frames", "env.reward_set", "env.nthread", "env.residual_margin_rad",
+    "env.command_vx_mps", "env.command_vy_mps", "env.command_yaw_radps", "env.reward_scales_override",
+    "env.assist.kp_nm_per_rad", "env.assist.kd_nms_per_rad", "env.assist.velocity_gain_per_s",
+    "algo.algo", "algo.learning_rate", "algo.lambda_lr", "algo.init_std", "algo.actor_hidden", "algo.critic_hidden",
+    "algo.cost_critic", "algo.energy_limit_w", "curriculum.enabled", "curriculum.start_weight",
+    *(f"curriculum.{field}" for field, _ in GATE_FLAGS.values()), *(f"robust_ramp.{field}" for field, _ in RAMP_FLAGS.values()),
+)
+"""Fields that a flag above the generated ones sets (they are not generated twice)."""
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The training command line (its defaults are the recipe; see build_config)."""
+    p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.train", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--algo", choices=ALGORITHMS, default="eco")
+    p.add_argument("--speed", type=float, default=None, help="one commanded forward speed [m/s] instead of a range")
+    p.add_argument("--speed-range", type=_pair, default=None,
+                   help=f"lo,hi [m/s]: vx sampled per episode, one command-conditioned policy (default "
+                        f"{DEFAULT_SPEED_RANGE[0]},{DEFAULT_SPEED_RANGE[1]}: above 0.1 m/s standing still earns much "
+                        f"less tracking reward than walking); with --resume: a new range from here on")
+    p.add_argument("--vy-range", type=_pair, default=EnvConfig.command_vy_mps, help="lo,hi [m/s]: lateral command range")
+    p.add_argument("--yaw-rate-range", type=_pair, default=EnvConfig.command_yaw_radps,
+                   help="lo,hi [rad/s]: turning command range")
+    p.add_argument("--energy-threshold", type=float, default=None,
+                   help="energy budget b1 in J per 24 s episode (default 60/70/80 J at 0.10/0.15/0.20 m/s); "
+                        "the constraint is on the mean power: b1 / 24 s (60 J = 2.5 W)")
+    p.add_argument("--energy-coef", type=float, default=None,
+                   help=f"PPO baseline: energy penalty mu_e (reward -mu_e * W; default {DEFAULT_ENERGY_COEF:g}; "
+                        "also at --resume, a recorded phase change)")
+    p.add_argument("--num-envs", type=int, default=EnvConfig.num_envs,
+                   help="parallel environments")
+    p.add_argument("--steps-per-env", type=int, default=TrainConfig.steps_per_env,
+                   help="policy steps per environment per iteration")
+    p.add_argument("--iterations", type=int, default=TrainConfig.iterations, help="total iterations (also when resuming)")
+    p.add_argument("--seed", type=int, default=TrainConfig.seed, help="seed of environments, initialization and sampling")
+    p.add_argument("--physics-dt", type=float, default=EnvConfig.physics_dt_s, help="physics step [s] (1 ms in the paper)")
+    algo = AlgoConfig()
+    p.add_argument("--learning-rate", type=float, default=algo.learning_rate, help="Adam learning rate")
+    p.add_argument("--lambda-lr", type=float, default=algo.lambda_lr,
+                   help="Adam learning rate of ECO's Lagrange multipliers")
+    p.add_argument("--init-std", type=float, default=None,
+                   help=f"initial action std (default {algo.init_std:g}; with --init-from: the starting policy's own)")
+    p.add_argument("--actor-hidden", type=int, nargs="+", default=list(algo.actor_hidden),
+                   help="actor hidden layer sizes")
+    p.add_argument("--critic-hidden", type=int, nargs="+", default=list(algo.critic_hidden),
+                   help="critic hidden layer sizes")
+    p.add_argument("--cost-critic", action="store_true", help="learn a cost value function instead of Monte Carlo")
+    p.add_argument("--reward-set", default=EnvConfig.reward_set, choices=("paper", "authors"),
+                   help="the ECO authors' (Humanoid-Gym style, with low-speed and hard-tracking terms) or the paper's "
+                        "table; with the paper's, assisted robots learned to step in place")
+    p.add_argument("--obs-frames", type=int, default=EnvConfig.obs_frames, help="stacked policy frames (paper: 15)")
+    p.add_argument("--no-curriculum", action="store_true",
+                   help="no training wheels: no assist, reference only by --reference-fade")
+    p.add_argument("--start-weight", type=float, default=None,
+                   help=f"curriculum weight w at the start: assist = clip(w-1,0,1), reference = clip(w,0,1) "
+                        f"(default {C.Curriculum.start_weight:g}, 0 with --init-from)")
+    add_override_flags(p, GATE_FLAGS, C.Curriculum())
+    p.add_argument("--assist-kp", type=float, default=C.Assist.kp_nm_per_rad, help="assist torque stiffness [Nm/rad] at full assist")
+    p.add_argument("--assist-kd", type=float, default=C.Assist.kd_nms_per_rad, help="assist torque damping [Nms/rad] at full assist")
+    p.add_argument("--assist-velocity-gain", type=float, default=C.Assist.velocity_gain_per_s,
+                   help="assist force mass * gain * (commanded - base velocity) [1/s] at full assist (0: off)")
+    p.add_argument("--residual-margin", type=float, default=EnvConfig.residual_margin_rad,
+                   help="residual bound margin [rad] on the reference's joints while the reference is on")
+    p.add_argument("--reference-fade", type=_pair, default=TrainConfig.reference_fade,
+                   help="with --no-curriculum: reference at full weight until iteration A, faded to zero at B (0,0: off)")
+    p.add_argument("--init-from", default=None,
+                   help="start the actor (and its observation normalizer, then frozen) from this checkpoint.pt")
+    p.add_argument("--critic-warmup", type=int, default=TrainConfig.critic_warmup_iterations,
+                   help="with --init-from: first iterations in which only the critic learns")
+    p.add_argument("--bc-weight", type=float, default=TrainConfig.bc_weight,
+                   help="with --init-from: weight of ||mu(s) - mu_start(s)||^2, faded to 0 by --bc-until")
+    p.add_argument("--bc-until", type=int, default=TrainConfig.bc_until_iteration, help="iteration at which the behaviour-cloning term is gone")
+    p.add_argument("--energy-schedule", type=_numbers(4), default=None,
+                   help="START_J,END_J,FROM,TO: the energy threshold (J per 24 s) moves linearly from START_J at "
+                        "iteration FROM to END_J at iteration TO (overrides --energy-threshold)")
+    p.add_argument("--robust", action="store_true",
+                   help="the paper's domain randomization, observation noise and training pushes (the final phase; "
+                        "with --resume: switched on from here on)")
+    add_override_flags(p, RAMP_FLAGS, C.RobustRamp())
+    p.add_argument("--save-every", type=int, default=TrainConfig.save_every,
+                   help="checkpoint, resume state and snapshot every this many iterations")
+    p.add_argument("--out", default=None, help="run folder (default runs/<algo>-<timestamp>)")
+    p.add_argument("--resume", default=None, help="continue the run in this folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (one line per save instead)")
+    p.add_argument("--threads", type=int, default=EnvConfig.nthread, help="CPU threads for physics and for torch")
+    add_config_flags(p, TrainConfig(), skip=SET_BY_FLAGS)
+    return p
+
+
+def main(argv=None) -> int:
+    args = make_parser().parse_args(argv)
+    torch.set_num_threads(args.threads)
+
+    fields = given_fields(args)
+    if args.resume:
+        if fields:
+            print(f"error: --{next(iter(fields)).replace('_', '-')}: configuration fields are fixed at --resume "
+                  "(the phase flags --speed-range, --robust, --energy-* and the gate flags can change)", file=sys.stderr)
+            return 2
+        out = Path(args.resume)
+        if not (out / "config.json").exists():
+            print(f"error: {out}/config.json not found: --resume needs a run folder written by train", file=sys.stderr)
+            return 2
+        cfg = config_from_dict(json.loads((out / "config.json").read_text()))
+        env = dataclasses.replace(cfg.env, nthread=args.threads)
+        changes = {}
+        ramp = cfg.robust_ramp
+        if args.robust and not robustness_on(cfg.env):
+            env, changes["robust"], ramp = robust_env(env, True), True, C.RobustRamp()
+        ramp_changes = {k: v for k, v in flag_overrides(args, RAMP_FLAGS).items() if getattr(ramp, k) != v}
+        if ramp_changes or changes.get("robust"):
+            ramp = dataclasses.replace(ramp, **ramp_changes)
+            changes["robust_ramp"] = dataclasses.asdict(ramp)
+        if args.speed_range is not None and tuple(args.speed_range) != tuple(cfg.env.command_vx_mps):
+            env, changes["command_vx_mps"] = dataclasses.replace(env, command_vx_mps=tuple(args.speed_range)), args.speed_range
+        if args.energy_coef is not None and cfg.algo.algo == "ppo":
+            scales = dict(env.reward_scales_override)
+            if scales.get("energy") != -args.energy_coef:
+                scales["energy"] = -args.energy_coef
+                env, changes["energy_coef"] = dataclasses.replace(env, reward_scales_override=tuple(scales.items())), \
+                    args.energy_coef
+        algo, schedule = cfg.algo, cfg.energy_limit_schedule
+        if args.energy_threshold is not None:
+            algo = dataclasses.replace(algo, energy_limit_w=args.energy_threshold / env.episode_length_s)
+            changes["energy_limit_w"] = algo.energy_limit_w
+        if args.energy_schedule is not None:
+            schedule = energy_schedule_w(args.energy_schedule, env.episode_length_s)
+            changes["energy_limit_schedule"] = schedule
+        gates = {k: v for k, v in flag_overrides(args, GATE_FLAGS).items() if getattr(cfg.curriculum, k) != v}
+        if gates:
+            changes.update(gates)
+        cfg = dataclasses.replace(cfg, iterations=args.iterations, env=env, robust_ramp=ramp, algo=algo,
+                                  energy_limit_schedule=schedule,
+                                  curriculum=dataclasses.replace(cfg.curriculum, **gates))
+        trainer = Trainer(cfg, out, resume=True)
+        if changes:
+            trainer.record_phase(changes)
+    else:
+        if args.num_envs < 1 or args.iterations < 1 or args.steps_per_env < 1:
+            print("error: --num-envs, --iterations and --steps-per-env must be at least 1", file=sys.stderr)
+            return 2
+        speeds = (args.speed,) if args.speed is not None else (args.speed_range or DEFAULT_SPEED_RANGE)
+        if not all(math.isfinite(v) and 0.0 <= v <= 1.0 for v in speeds) or speeds[0] > speeds[-1]:
+            print(f"error: commanded speed {speeds} m/s must be finite, within 0..1 m/s and lo <= hi", file=sys.stderr)
+            return 2
+        out = Path(args.out or f"runs/{args.algo}-{time.strftime('%Y%m%d-%H%M%S')}")
+        if not out.parent.exists():
+            print(f"error: --out {out}: parent folder {out.parent} does not exist; create it first", file=sys.stderr)
+            return 2
+        try:
+            cfg = replace_fields(build_config(args), fields)
+        except (TypeError, ValueError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        try:
+            trainer = Trainer(cfg, out)
+        except CheckpointError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    if trainer.writer is not None:
+        print(f"TensorBoard: tensorboard --logdir {out / 'tb'}", flush=True)
+    trainer.train(progress=not args.no_progress)
+    print(f"saved {out}/checkpoint.pt after {trainer.iteration} iterations, {trainer.env_steps} env steps, "
+          f"{trainer.wall_s / 60:.1f} min")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,136 @@
+"""The training configuration (one frozen dataclass of frozen dataclasses), its dict form
+(config.json, checkpoints, model cards) and the recipe's defaults that depend on the command."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+
+from controllers.eco_policy.training import curriculum as C
+from controllers.eco_policy.training.algorithms import AlgoConfig
+from controllers.eco_policy.training.env import EnvConfig
+from controllers.eco_policy.training.randomization import ObsNoise, Perturbations, Randomization
+from sim.harness import FallCriteria
+
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    iterations: int = 1500
+    """Total training iterations (also when resuming)."""
+    steps_per_env: int = 24
+    """Policy steps per environment per iteration (batch = num_envs x this)."""
+    seed: int = 0
+    """Seed of the environments, the network initialization and the sampling."""
+    save_every: int = 25
+    """Checkpoint, resume state and snapshot every this many iterations."""
+    curriculum: C.Curriculum = field(default_factory=C.Curriculum)
+    """Training wheels: the performance-gated fade of the assist and the stepping reference."""
+    robust_ramp: C.RobustRamp = field(default_factory=C.RobustRamp)
+    """With randomization, noise or pushes on: their gated ramp, after the training wheels."""
+    multipliers_after_curriculum: bool = True
+    """ECO's Lagrange multipliers hold their initial value until the training wheels are off:
+    with the mirror multiplier growing from the start, ECO stalled at the last of the assist."""
+    reference_fade: tuple = (0, 0)
+    """Only without the curriculum: stepping reference at full weight until iteration
+    ``reference_fade[0]``, then linearly faded to zero at iteration ``reference_fade[1]``.
+    (0, 0): never on. Absolute iterations, so that a resumed run fades the same way."""
+    mirror_samples: int = 4096
+    """States sampled from each batch to estimate the mirror cost for the constraint."""
+    init_from: str = ""
+    """Checkpoint whose actor and observation normalizer the run starts from ("" = from scratch);
+    the critic(s) are new."""
+    keep_start_std: bool = False
+    """With init_from: the action std starts at the starting policy's own (else at algo.init_std);
+    a fresh std of 0.5 on top of a trained ECO walker (std 0.24-0.48) cut its episodes to 1-3 s."""
+    critic_warmup_iterations: int = 0
+    """First iterations in which only the value function learns (actor, std and multipliers hold)."""
+    actor_start_lr: float = 1e-5
+    """With init_from: the learning rate (and fresh optimizer moments) of the actor when it starts
+    learning; the adaptive schedule raises it while the KL stays small."""
+    bc_weight: float = 0.0
+    """Behaviour-cloning term bc_weight * ||mu(s) - mu_start(s)||^2 towards the starting actor ..."""
+    bc_until_iteration: int = 0
+    """... faded linearly to zero at this iteration."""
+    freeze_obs_norm: bool = False
+    """Keep the observation normalizer as it is (a started actor keeps seeing the inputs it knows)."""
+    energy_limit_schedule: tuple = ()
+    """(start_w, end_w, from_iteration, to_iteration): the energy threshold moves linearly from
+    start to end between the two iterations; () = algo.energy_limit_w throughout."""
+
+    def energy_limit_w(self, iteration: int) -> float:
+        if not self.energy_limit_schedule:
+            return self.algo.energy_limit_w
+        start_w, end_w, first, last = self.energy_limit_schedule
+        frac = min(max((iteration - first) / max(last - first, 1e-9), 0.0), 1.0)
+        return start_w + frac * (end_w - start_w)
+
+    def bc_weight_at(self, iteration: int) -> float:
+        if self.bc_weight <= 0 or iteration >= self.bc_until_iteration:
+            return 0.0
+        return self.bc_weight * (1.0 - iteration / max(self.bc_until_iteration, 1))
+
+    def reference_scale(self, iteration: int) -> float:
+        full, zero = self.reference_fade
+        if iteration >= zero:
+            return 0.0
+        if iteration < full:
+            return 1.0
+        return (zero - iteration) / max(zero - full, 1e-9)
+
+
+def config_to_dict(cfg) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    def tuples(x):
+        return {k: tuple(tuple(i) if isinstance(i, list) else i for i in v) if isinstance(v, list) else v for k, v in x.items()}
+
+    env = dict(tuples(d["env"]))
+    env["randomization"] = Randomization(**tuples(env["randomization"]))
+    env["perturbations"] = Perturbations(**env["perturbations"])
+    env["noise"] = ObsNoise(**env["noise"])
+    env["fall"] = FallCriteria(**env["fall"])
+    env["assist"] = C.Assist(**env.get("assist", {}))
+    # runs written before the ramp existed switched their robustness terms on at once
+    ramp = C.RobustRamp(**d["robust_ramp"]) if "robust_ramp" in d else C.RobustRamp(start_scale=1.0)
+    # runs written before the curriculum existed trained without it
+    curriculum = C.Curriculum(**d["curriculum"]) if "curriculum" in d else C.Curriculum(enabled=False)
+    nested = ("env", "algo", "curriculum", "robust_ramp")
+    rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in nested}
+    return TrainConfig(env=EnvConfig(**env), algo=AlgoConfig(**tuples(d["algo"])), curriculum=curriculum,
+                       robust_ramp=ramp, **rest)
+
+
+def energy_threshold_j_for(speed_mps: float) -> float:
+    """The paper's thresholds: 60, 70, 80 J per 24 s at 0.10, 0.15, 0.20 m/s (linear between)."""
+    return 60.0 + (speed_mps - 0.10) * 200.0
+
+
+DEFAULT_SPEED_RANGE = (0.05, 0.35)
+DEFAULT_ENERGY_COEF = 0.001
+
+
+def robustness_on(env: EnvConfig) -> bool:
+    return (env.randomization.needs_model_copies or env.perturbations != Perturbations.off()
+            or env.noise != ObsNoise.off())
+
+
+def robust_env(env: EnvConfig, robust: bool) -> EnvConfig:
+    """The paper's domain randomization, observation noise and training pushes on (or all off)."""
+    if robust:
+        return dataclasses.replace(env, randomization=Randomization(), perturbations=Perturbations(), noise=ObsNoise())
+    return dataclasses.replace(env, randomization=Randomization.off(), perturbations=Perturbations.off(),
+                               noise=ObsNoise.off())
+
+
+def energy_schedule_w(schedule_j, episode_s: float) -> tuple:
+    """--energy-schedule START_J,END_J,FROM,TO as TrainConfig.energy_limit_schedule (W); () if not given."""
+    if schedule_j is None:
+        return ()
+    start_j, end_j, first, last = schedule_j
+    return start_j / episode_s, end_j / episode_s, int(first), int(last)

@@ -1,0 +1,323 @@
+"""The trainer: rollouts, the update, logging, checkpoints and exact resume."""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from controllers.eco_policy import spec
+from controllers.eco_policy.networks import ActorCritic
+from controllers.eco_policy.policy import CheckpointError, load_checkpoint
+from controllers.eco_policy.training import curriculum as C
+from controllers.eco_policy.training.algorithms import Batch, ConstrainedPPO, gae
+from controllers.eco_policy.training.config import TrainConfig, config_to_dict, robustness_on
+from controllers.eco_policy.training.env import BruceVecEnv
+
+
+def _save_atomic(obj, path: Path) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def make_policy(cfg: TrainConfig, num_obs: int, num_critic_obs: int) -> ActorCritic:
+    a = cfg.algo
+    return ActorCritic(num_obs, num_critic_obs, spec.ACTIONS, a.actor_hidden, a.critic_hidden, a.init_std, a.learn_std,
+                       num_cost_critics=1 if a.cost_critic else 0)
+
+
+class Trainer:
+    """Rollout collection, updates, logging and checkpoints for one run."""
+
+    CSV_FIELDS = ("iteration", "env_steps", "wall_s", "steps_per_s", "reward_per_step", "episode_reward",
+                  "episode_length_s", "energy_cost_w", "mirror_cost", "lambda_energy", "lambda_mirror",
+                  "energy_limit_w", "bc_weight", "actor_frozen", "curriculum_weight", "assist_scale",
+                  "reference_scale", "robust_scale", "gate_open", "speed_ratio", "time_between_falls_s", "fall_rate",
+                  "approx_kl", "clip_fraction", "explained_variance", "entropy", "learning_rate", "loss_value", "action_std")
+
+    def __init__(self, cfg: TrainConfig, out: Path, resume: bool = False):
+        self.cfg, self.out = cfg, Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(cfg.seed)
+        self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.env = BruceVecEnv(cfg.env, seed=cfg.seed)
+        self.policy = make_policy(cfg, self.env.num_obs, self.env.num_critic_obs)
+        self.learner = ConstrainedPPO(self.policy, cfg.algo, spec.mirror_obs, spec.mirror_action)
+        self.iteration, self.env_steps, self.wall_s = 0, 0, 0.0
+        self.weight = cfg.curriculum.start_weight if cfg.curriculum.enabled else None
+        """The curriculum weight w the next iteration trains with (None: no curriculum)."""
+        self.robust_scale = cfg.robust_ramp.start_scale if robustness_on(cfg.env) else None
+        """Scale of randomization, noise and pushes the next iteration trains with (None: all off)."""
+        if self.robust_scale is not None:
+            self.env.robust_scale = self.robust_scale
+        self.trained_scales = self.scales()
+        """(assist, reference) scales of the last iteration trained (recorded in checkpoints)."""
+        n = self.env.num_envs
+        self.ep_return, self.ep_length = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self.obs, self.critic_obs = self.env.reset()
+        self.bc_reference = None
+        if cfg.init_from:
+            self.bc_reference = self._start_from(Path(cfg.init_from), fresh=not resume)
+        if resume:
+            self._load_resume(self.out / "resume.pt")
+        (self.out / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=1))
+        self.writer = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(self.out / "tb"))
+        except Exception:  # tensorboard is optional
+            pass
+
+    def _start_from(self, path: Path, fresh: bool):
+        """Load the starting actor (fresh run) and return a frozen copy of it for the BC term."""
+        start, start_cfg = load_checkpoint(path)
+        if start.obs_norm.mean.shape != self.policy.obs_norm.mean.shape:
+            raise CheckpointError(f"--init-from {path}: its policy reads {start.obs_norm.mean.shape[0]} observations "
+                                  f"({start_cfg['env']['obs_frames']} frames), this run {self.env.num_obs} "
+                                  f"({self.cfg.env.obs_frames} frames); use --obs-frames {start_cfg['env']['obs_frames']}")
+        if tuple(start_cfg["algo"]["actor_hidden"]) != tuple(self.cfg.algo.actor_hidden):
+            raise CheckpointError(f"--init-from {path}: actor layers {start_cfg['algo']['actor_hidden']} differ from "
+                                  f"this run's {list(self.cfg.algo.actor_hidden)}; use --actor-hidden "
+                                  + " ".join(map(str, start_cfg["algo"]["actor_hidden"])))
+        if fresh:
+            self.policy.actor.load_state_dict(start.actor.state_dict())
+            self.policy.obs_norm.load_state_dict(start.obs_norm.state_dict())
+            if self.cfg.keep_start_std:
+                with torch.no_grad():
+                    self.policy.log_std.copy_(start.log_std)
+        reference = copy.deepcopy(start).eval()
+        for p in reference.parameters():
+            p.requires_grad_(False)
+        return reference.action_mean
+
+    # ------------------------------------------------------------------ one iteration
+    def collect(self):
+        cfg, env, pol = self.cfg, self.env, self.policy
+        t_steps, n = cfg.steps_per_env, env.num_envs
+        obs_buf = torch.zeros(t_steps, n, env.num_obs)
+        cobs_buf = torch.zeros(t_steps, n, env.num_critic_obs)
+        act_buf = torch.zeros(t_steps, n, spec.ACTIONS)
+        logp_buf, val_buf, rew_buf, cost_buf, done_buf = (torch.zeros(t_steps, n) for _ in range(5))
+        cval_buf = torch.zeros(t_steps, n)
+        finished_len, finished_ret, falls, terms_sum = [], [], 0, {}
+        vx_sum = command_vx_sum = 0.0
+        for t in range(t_steps):
+            obs_t = torch.from_numpy(self.obs)
+            cobs_t = torch.from_numpy(self.critic_obs)
+            with torch.no_grad():
+                if not cfg.freeze_obs_norm:
+                    pol.obs_norm.update(obs_t)
+                pol.critic_norm.update(cobs_t)
+                dist = pol.distribution(obs_t)
+                actions = dist.mean + dist.stddev * torch.randn(dist.mean.shape, generator=self.generator)
+                logp = dist.log_prob(actions).sum(-1)
+                values = pol.value(cobs_t)
+                if len(pol.cost_critics):
+                    cval_buf[t] = pol.cost_values(cobs_t)[0]
+            self.obs, self.critic_obs, reward, energy, fallen, timed_out, info = env.step(actions.numpy())
+            reward = torch.from_numpy(reward)
+            self.ep_return += reward.numpy()
+            self.ep_length += 1
+            done = fallen | timed_out
+            finished_len.extend(self.ep_length[done] * cfg.env.policy_dt_s)
+            finished_ret.extend(self.ep_return[done])
+            vx_sum += info["vx_mps"]
+            command_vx_sum += info["command_vx_mps"]
+            self.ep_return[done], self.ep_length[done] = 0.0, 0
+            falls += int(fallen.sum())
+            # time-out bootstrapping: the episode did not end, the clock did
+            reward = reward + cfg.algo.gamma * values * torch.from_numpy(timed_out.astype(np.float32))
+            obs_buf[t], cobs_buf[t], act_buf[t] = obs_t, cobs_t, actions
+            logp_buf[t], val_buf[t], rew_buf[t] = logp, values, reward
+            cost_buf[t] = torch.from_numpy(energy.astype(np.float32))
+            done_buf[t] = torch.from_numpy(done.astype(np.float32))
+            for k, v in info["terms"].items():
+                terms_sum[k] = terms_sum.get(k, 0.0) + v / t_steps
+        with torch.no_grad():
+            last_values = pol.value(torch.from_numpy(self.critic_obs))
+            last_cost_values = pol.cost_values(torch.from_numpy(self.critic_obs))[0] if len(pol.cost_critics) else torch.zeros(n)
+        a = cfg.algo
+        adv, ret = gae(rew_buf, val_buf, done_buf, last_values, a.gamma, a.lam)
+        if a.cost_critic:
+            cadv, cret = gae(cost_buf, cval_buf, done_buf, last_cost_values, a.cost_gamma, a.cost_lam)
+        else:  # Monte Carlo cost returns (paper), truncated at the rollout's end
+            cadv, cret = gae(cost_buf, torch.zeros_like(cost_buf), done_buf, torch.zeros(n), a.cost_gamma, 1.0)
+        flat = lambda x: x.reshape(t_steps * n, *x.shape[2:])
+        batch = Batch(flat(obs_buf), flat(cobs_buf), flat(act_buf), flat(logp_buf), flat(val_buf), flat(ret), flat(adv),
+                      flat(cadv), flat(cval_buf) if a.cost_critic else None, flat(cret) if a.cost_critic else None)
+        stats = dict(energy_cost_w=float(cost_buf.mean()), reward_per_step=float(rew_buf.mean()),
+                     fall_rate=falls / (t_steps * n), episode_length_s=float(np.mean(finished_len)) if finished_len else math.nan,
+                     episode_reward=float(np.mean(finished_ret)) if finished_ret else math.nan)
+        dt = cfg.env.policy_dt_s
+        gate = C.GateStats(robot_time_s=t_steps * n * dt, falls=falls, run_time_s=(self.iteration + 1) * t_steps * dt,
+                           contact_number=terms_sum.get("foot_contact_number", math.nan),
+                           speed_ratio=vx_sum / command_vx_sum if command_vx_sum > 0 else math.inf)
+        return batch, stats, terms_sum, gate
+
+    def mirror_cost(self, obs: torch.Tensor) -> float:
+        k = min(self.cfg.mirror_samples, obs.shape[0])
+        i = torch.randperm(obs.shape[0], generator=self.generator)[:k]
+        with torch.no_grad():
+            mean = self.policy.action_mean(obs[i])
+            mirrored = spec.mirror_action(self.policy.action_mean(spec.mirror_obs(obs[i])))
+            return float(((mean - mirrored) ** 2).sum(-1).mean())
+
+    def scales(self) -> tuple[float, float]:
+        """(assist, reference) scales for the next iteration."""
+        if self.weight is None:
+            return 0.0, self.cfg.reference_scale(self.iteration)
+        return C.assist_scale(self.weight), C.reference_scale(self.weight)
+
+    def step(self) -> dict:
+        start = time.perf_counter()
+        self.trained_scales = self.env.assist_scale, self.env.reference_scale = self.scales()
+        self.env.robust_scale = 1.0 if self.robust_scale is None else self.robust_scale
+        weight = self.weight
+        batch, stats, terms, gate = self.collect()
+        gate_open = C.gate_open(gate, self.cfg.curriculum)
+        if self.weight is not None:
+            self.weight = C.next_weight(self.weight, gate, self.cfg.curriculum)
+        if self.robust_scale is not None and not weight:  # ramps only once the wheels are off
+            self.robust_scale = C.next_robust_scale(self.robust_scale, gate, self.cfg.robust_ramp)
+        mirror = self.mirror_cost(batch.obs)
+        self.learner.energy_limit_w = self.cfg.energy_limit_w(self.iteration)
+        frozen = self.iteration < self.cfg.critic_warmup_iterations
+        if self.cfg.init_from and self.iteration == self.cfg.critic_warmup_iterations:
+            self.learner.restart_actor(self.cfg.actor_start_lr)
+        ramping = (self.robust_scale is not None and self.env.robust_scale < 1.0
+                   and self.cfg.robust_ramp.hold_multipliers)
+        self.learner.multipliers_hold = ramping or (self.cfg.multipliers_after_curriculum and self.weight is not None
+                                                    and weight > 0)
+        bc_weight = self.cfg.bc_weight_at(self.iteration)
+        learn = self.learner.update(batch, stats["energy_cost_w"], mirror, generator=self.generator, actor_frozen=frozen,
+                                    bc_reference=self.bc_reference, bc_weight=bc_weight)
+        elapsed = time.perf_counter() - start
+        steps = self.cfg.steps_per_env * self.env.num_envs
+        self.iteration += 1
+        self.env_steps += steps
+        self.wall_s += elapsed
+        row = dict(iteration=self.iteration, env_steps=self.env_steps, wall_s=self.wall_s, steps_per_s=steps / elapsed,
+                   mirror_cost=mirror, energy_limit_w=self.learner.energy_limit_w, bc_weight=bc_weight,
+                   actor_frozen=float(frozen), curriculum_weight=math.nan if weight is None else weight,
+                   assist_scale=self.env.assist_scale, reference_scale=self.env.reference_scale,
+                   robust_scale=math.nan if self.robust_scale is None else self.env.robust_scale,
+                   gate_open=float(gate_open), speed_ratio=gate.speed_ratio,
+                   time_between_falls_s=gate.time_between_falls_s,
+                   action_std=float(self.policy.log_std.detach().exp().mean()), **stats,
+                   **{k: v for k, v in learn.items() if k != "crpo_target"})
+        self._log(row, terms)
+        return row
+
+    # ------------------------------------------------------------------ logging and checkpoints
+    def _log(self, row: dict, terms: dict) -> None:
+        path = self.out / "progress.csv"
+        record = {**row, **{f"reward/{k}": v for k, v in terms.items()}}
+        fields = list(self.CSV_FIELDS) + [f"reward/{k}" for k in sorted(terms)]
+        if path.exists():
+            with open(path, newline="") as fh:
+                header = next(csv.reader(fh), [])
+            if set(fields) - set(header):  # e.g. a resumed run with another reward set: widen the file
+                with open(path, newline="") as fh:
+                    old = list(csv.DictReader(fh))
+                header += [f for f in fields if f not in header]
+                with open(path, "w", newline="") as fh:
+                    w = csv.DictWriter(fh, fieldnames=header)
+                    w.writeheader()
+                    w.writerows(old)
+            fields = header
+        with open(path, "a", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
+            if fh.tell() == 0:
+                w.writeheader()
+            w.writerow(record)
+        if self.writer is not None:
+            for k, v in row.items():
+                if isinstance(v, (int, float)) and math.isfinite(v):
+                    self.writer.add_scalar(f"train/{k}", v, self.iteration)
+            for k, v in terms.items():
+                self.writer.add_scalar(f"reward/{k}", v, self.iteration)
+
+    def save(self) -> None:
+        cfg_dict = config_to_dict(self.cfg)
+        actor_only = {k: v for k, v in self.policy.state_dict().items() if k.startswith(("actor.", "log_std", "obs_norm."))}
+        assist, reference = self.trained_scales
+        _save_atomic({"format": "bruce-eco-policy-v1", "config": cfg_dict, "policy": actor_only,
+                      "assist_scale": assist, "reference_scale": reference,
+                      "robust_scale": self.env.robust_scale if self.robust_scale is not None else 0.0,
+                      "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s},
+                     self.out / "checkpoint.pt")
+        snapshots = self.out / "snapshots"
+        snapshots.mkdir(exist_ok=True)
+        shutil.copyfile(self.out / "checkpoint.pt", snapshots / f"it{self.iteration:05d}.pt")
+        _save_atomic({"policy": self.policy.state_dict(), "learner": self.learner.state_dict(),
+                      "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
+                      "curriculum_weight": self.weight, "trained_scales": self.trained_scales,
+                      "robust_scale": self.robust_scale,
+                      "env": self.env.get_state(), "obs": self.obs, "critic_obs": self.critic_obs,
+                      "ep_return": self.ep_return, "ep_length": self.ep_length,
+                      "torch_rng": torch.get_rng_state(), "generator": self.generator.get_state()},
+                     self.out / "resume.pt")
+
+    def record_phase(self, changes: dict) -> None:
+        """Append a phase change (settings changed at --resume) to phases.json."""
+        path = self.out / "phases.json"
+        phases = json.loads(path.read_text()) if path.exists() else []
+        phases.append({"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s, **changes})
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(phases, indent=1))
+        os.replace(tmp, path)
+
+    def _load_resume(self, path: Path) -> None:
+        if not path.exists():
+            raise FileNotFoundError(f"{path} not found: nothing to resume (train without --resume first)")
+        state = torch.load(path, weights_only=False)
+        self.policy.load_state_dict(state["policy"])
+        self.learner.load_state_dict(state["learner"])
+        self.iteration, self.env_steps, self.wall_s = state["iteration"], state["env_steps"], state["wall_s"]
+        if self.weight is not None:
+            self.weight = state.get("curriculum_weight", self.weight)
+        self.trained_scales = tuple(state.get("trained_scales", self.trained_scales))
+        if self.robust_scale is not None and state.get("robust_scale") is not None:
+            self.robust_scale = state["robust_scale"]
+        self.env.set_state(state["env"])
+        self.obs, self.critic_obs = state["obs"], state["critic_obs"]
+        self.ep_return, self.ep_length = state["ep_return"], state["ep_length"]
+        torch.set_rng_state(state["torch_rng"])
+        self.generator.set_state(state["generator"])
+        # drop progress rows written after the checkpoint, so the CSV continues seamlessly
+        csv_path = self.out / "progress.csv"
+        if csv_path.exists():
+            lines = csv_path.read_text().splitlines(keepends=True)
+            keep = [lines[0]] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= self.iteration]
+            csv_path.write_text("".join(keep))
+
+    def train(self, progress: bool = True) -> None:
+        bar = tqdm(total=self.cfg.iterations, initial=self.iteration, desc=f"train {self.cfg.algo.algo}",
+                   unit="it", disable=not progress)
+        try:
+            while self.iteration < self.cfg.iterations:
+                row = self.step()
+                bar.update()
+                bar.set_postfix(w=f"{row['curriculum_weight']:.2f}", len_s=f"{row['episode_length_s']:.1f}",
+                                vx=f"{row['speed_ratio']:.2f}", rew=f"{row['reward_per_step']:.3f}",
+                                power=f"{row['energy_cost_w']:.2f}W", lam=f"{row['lambda_energy']:.3f}",
+                                sps=f"{row['steps_per_s']:.0f}")
+                if self.iteration % self.cfg.save_every == 0:
+                    self.save()
+        finally:
+            self.save()
+            bar.close()
+            if self.writer is not None:
+                self.writer.close()
+            self.env.close()
