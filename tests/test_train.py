@@ -11,7 +11,7 @@ from sim.harness import EpisodeConfig, VelocityCommand, run_episode
 
 SMALL = ["--num-envs", "64", "--steps-per-env", "8", "--actor-hidden", "32", "32", "--critic-hidden", "32", "32",
          "--no-progress"]
-TIMING = {"wall_s", "steps_per_s"}
+TIMING = {"wall_s", "steps_per_s", "time_physics_s", "time_env_s", "time_inference_s", "time_update_s"}
 
 
 def rows(path):

@@ -10,8 +10,8 @@ For 2 ms and 1 ms physics, with every term on (randomization, pushes, observatio
 - the environment: ``BruceVecEnv.step`` with the policy's inference;
 - the whole training iteration (collection and the ECO update with its mirror cost).
 
-It prints the time split of one iteration (physics, observation / reward / resets,
-inference, update); the last line reads
+It prints the time split of the timed iterations as the trainer measures it (mujoco.rollout,
+the rest of the environment, inference, the update, the rest); the last line reads
 ``whole loop 2 ms: <N> policy steps/s, ratio <R> of the physics ceiling``.
 """
 
@@ -62,18 +62,16 @@ def rollout_rate(env: BruceVecEnv, seconds: float) -> float:
     return _timed(lambda: env._rollout.rollout(env.models, env.datas, state, ctrl), seconds) * env.num_envs
 
 
-def env_rates(env: BruceVecEnv, policy, seconds: float) -> tuple[float, float]:
-    """(environment steps/s with inference, inference calls/s) on the batch."""
+def env_rate(env: BruceVecEnv, policy, seconds: float) -> float:
+    """Environment steps/s with the policy's inference, on the batch."""
     obs = {"x": env.reset()[0]}
 
-    def infer():
-        with torch.no_grad():
-            return policy.distribution(torch.from_numpy(obs["x"])).sample().numpy()
-
     def step():
-        obs["x"] = env.step(infer())[0]
+        with torch.no_grad():
+            actions = policy.distribution(torch.from_numpy(obs["x"])).sample().numpy()
+        obs["x"] = env.step(actions)[0]
 
-    return _timed(step, seconds) * env.num_envs, _timed(infer, seconds)
+    return _timed(step, seconds) * env.num_envs
 
 
 def bench(physics_dt_s: float, num_envs: int, seconds: float, iterations: int, threads: int) -> dict:
@@ -89,25 +87,25 @@ def bench(physics_dt_s: float, num_envs: int, seconds: float, iterations: int, t
     env.reset()
     policy = make_policy(cfg, env.num_obs, env.num_critic_obs)
     out = {"ceiling": physics_ceiling(env, seconds, cores), "rollout": rollout_rate(env, seconds)}
-    out["env"], inference_per_s = env_rates(env, policy, seconds)
+    out["env"] = env_rate(env, policy, seconds)
     env.close()
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, Path(tmp) / "run")
         trainer.step()  # warm-up
+        split = {}
         start = time.perf_counter()
         for _ in range(iterations):
             trainer.step()
+            for k, v in trainer.time_split.items():
+                split[k] = split.get(k, 0.0) + v / iterations
         per_iteration_s = (time.perf_counter() - start) / iterations
-        start = time.perf_counter()
-        trainer.collect()
-        collect_s = time.perf_counter() - start
         trainer.env.close()
     steps = cfg.steps_per_env * num_envs
     out["loop"] = steps / per_iteration_s
-    physics_s = steps / out["rollout"]
-    inference_s = cfg.steps_per_env / inference_per_s
-    out["split_s"] = {"physics": physics_s, "observation, reward, resets": max(collect_s - physics_s - inference_s, 0.0),
-                      "inference": inference_s, "update": max(per_iteration_s - collect_s, 0.0),
+    out["split_s"] = {"physics (mujoco.rollout)": split["physics_s"],
+                      "observation, reward, resets": split["env_s"], "inference": split["inference_s"],
+                      "update": split["update_s"],
+                      "other (advantages, mirror cost, logging)": max(per_iteration_s - sum(split.values()), 0.0),
                       "iteration": per_iteration_s}
     return out
 

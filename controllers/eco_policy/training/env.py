@@ -12,6 +12,7 @@ Time-outs (24 s) are reported separately from falls so the learner can bootstrap
 from __future__ import annotations
 
 import copy
+import time
 from dataclasses import dataclass, field
 
 import mujoco
@@ -139,6 +140,8 @@ class BruceVecEnv:
         self.assist_scale = 0.0
         """Weight of the assist wrench on the base (0 = off)."""
         self.robust_scale = 1.0
+        self.physics_s = 0.0
+        """Wall-clock time spent in ``mujoco.rollout`` so far (s): the trainer's time split."""
         """Fraction of the configured randomization ranges (about the nominal model), observation
         noise and push magnitudes that is applied (1 = as configured; the trainer ramps it up)."""
 
@@ -325,8 +328,10 @@ class BruceVecEnv:
 
         assist = self.assist_scale > 0
         ctrl = self._controls(targets, push, assist)
+        start = time.perf_counter()
         states, sens = self._rollout.rollout(self.models, self.datas, self.state, ctrl,
                                              control_spec=PUSH_CONTROL_SPEC if push or assist else CONTROL_SPEC)
+        self.physics_s += time.perf_counter() - start
         self.state = states[:, -1].copy()
         self.targets = targets
         self.actions_prev2, self.actions_prev, self.actions = self.actions_prev, self.actions, actions

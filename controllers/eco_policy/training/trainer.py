@@ -43,7 +43,8 @@ class Trainer:
                   "episode_length_s", "energy_cost_w", "mirror_cost", "lambda_energy", "lambda_mirror",
                   "energy_limit_w", "bc_weight", "actor_frozen", "curriculum_weight", "assist_scale",
                   "reference_scale", "robust_scale", "gate_open", "speed_ratio", "time_between_falls_s", "fall_rate",
-                  "approx_kl", "clip_fraction", "explained_variance", "entropy", "learning_rate", "loss_value", "action_std")
+                  "approx_kl", "clip_fraction", "explained_variance", "entropy", "learning_rate", "loss_value", "action_std",
+                  "time_physics_s", "time_env_s", "time_inference_s", "time_update_s")
 
     def __init__(self, cfg: TrainConfig, out: Path, resume: bool = False):
         self.cfg, self.out = cfg, Path(out)
@@ -112,7 +113,9 @@ class Trainer:
         cval_buf = torch.zeros(t_steps, n)
         finished_len, finished_ret, falls, terms_sum = [], [], 0, {}
         vx_sum = command_vx_sum = 0.0
+        inference_s, physics_before, start = 0.0, env.physics_s, time.perf_counter()
         for t in range(t_steps):
+            tick = time.perf_counter()
             obs_t = torch.from_numpy(self.obs)
             cobs_t = torch.from_numpy(self.critic_obs)
             with torch.no_grad():
@@ -125,6 +128,7 @@ class Trainer:
                 values = pol.value(cobs_t)
                 if len(pol.cost_critics):
                     cval_buf[t] = pol.cost_values(cobs_t)[0]
+            inference_s += time.perf_counter() - tick
             self.obs, self.critic_obs, reward, energy, fallen, timed_out, info = env.step(actions.numpy())
             reward = torch.from_numpy(reward)
             self.ep_return += reward.numpy()
@@ -144,6 +148,10 @@ class Trainer:
             done_buf[t] = torch.from_numpy(done.astype(np.float32))
             for k, v in info["terms"].items():
                 terms_sum[k] = terms_sum.get(k, 0.0) + v / t_steps
+        physics_s = env.physics_s - physics_before
+        self.time_split = {"physics_s": physics_s, "inference_s": inference_s,
+                           "env_s": time.perf_counter() - start - physics_s - inference_s}
+        """Collection time of the last iteration: mujoco.rollout, policy inference, the rest of the environment."""
         with torch.no_grad():
             last_values = pol.value(torch.from_numpy(self.critic_obs))
             last_cost_values = pol.cost_values(torch.from_numpy(self.critic_obs))[0] if len(pol.cost_critics) else torch.zeros(n)
@@ -200,9 +208,11 @@ class Trainer:
         self.learner.multipliers_hold = ramping or (self.cfg.multipliers_after_curriculum and self.weight is not None
                                                     and weight > 0)
         bc_weight = self.cfg.bc_weight_at(self.iteration)
+        update_start = time.perf_counter()
         learn = self.learner.update(batch, stats["energy_cost_w"], mirror, generator=self.generator, actor_frozen=frozen,
                                     bc_reference=self.bc_reference, bc_weight=bc_weight)
         elapsed = time.perf_counter() - start
+        self.time_split["update_s"] = time.perf_counter() - update_start
         steps = self.cfg.steps_per_env * self.env.num_envs
         self.iteration += 1
         self.env_steps += steps
@@ -215,6 +225,7 @@ class Trainer:
                    gate_open=float(gate_open), speed_ratio=gate.speed_ratio,
                    time_between_falls_s=gate.time_between_falls_s,
                    action_std=float(self.policy.log_std.detach().exp().mean()), **stats,
+                   **{f"time_{k}": v for k, v in self.time_split.items()},
                    **{k: v for k, v in learn.items() if k != "crpo_target"})
         self._log(row, terms)
         return row
