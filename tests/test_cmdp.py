@@ -83,3 +83,18 @@ def test_constrained_methods_reach_the_feasible_optimum(algo, overrides, tol):
     _, hist = solve(algo, **overrides)
     assert mean_tail(hist) == pytest.approx(1.0, abs=tol)
     assert mean_tail(hist) <= LIMIT + tol
+
+
+def test_monte_carlo_cost_advantages_carry_no_step_index_pattern_but_keep_the_signal():
+    """Truncated cost-to-go grows towards the rollout's start; the per-step baseline removes that,
+    and what is left ranks the environments by the cost they actually incur."""
+    from controllers.eco_policy.training.algorithms import monte_carlo_cost_advantages
+
+    g = torch.Generator().manual_seed(0)
+    steps, envs = 24, 512
+    extra = torch.linspace(0.0, 2.0, envs)  # env k pays 2 k / envs W more every step
+    costs = 7.0 + extra + 0.5 * torch.randn(steps, envs, generator=g)
+    adv = monte_carlo_cost_advantages(costs, torch.zeros(steps, envs), 0.9)
+    assert adv.mean(dim=1).abs().max() < 1e-4  # no step-index pattern
+    ranking = torch.corrcoef(torch.stack([adv[0], extra]))[0, 1]
+    assert ranking > 0.9  # costlier environments get larger cost advantages

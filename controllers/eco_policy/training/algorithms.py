@@ -40,6 +40,20 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_v
     return advantages, advantages + values
 
 
+def monte_carlo_cost_advantages(costs: torch.Tensor, dones: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Cost advantages from Monte Carlo cost-to-go over a (T, N) rollout, with the mean over the
+    environments at each step as the baseline.
+
+    The cost-to-go is truncated at the rollout's end, so early steps sum up to ~1 / (1 - gamma)
+    costs and the last one a single cost: with one common baseline, 94 % of the advantages'
+    variance (std 17 W for 7 +- 2 W per step, gamma 0.9, 24 steps) was this step-index pattern,
+    noise to the policy gradient that grew with the multiplier and drowned the reward's signal
+    (walking policies sped up and used more energy as lambda grew). The per-step baseline does
+    not depend on the action, so it removes that pattern without biasing the gradient."""
+    returns, _ = gae(costs, torch.zeros_like(costs), dones, torch.zeros_like(costs[0]), gamma, 1.0)
+    return returns - returns.mean(dim=1, keepdim=True)
+
+
 @dataclass(frozen=True)
 class AlgoConfig:
     algo: str = "eco"

@@ -19,7 +19,7 @@ from controllers.eco_policy import spec
 from controllers.eco_policy.networks import ActorCritic
 from controllers.eco_policy.policy import CheckpointError, load_checkpoint
 from controllers.eco_policy.training import curriculum as C
-from controllers.eco_policy.training.algorithms import Batch, ConstrainedPPO, gae
+from controllers.eco_policy.training.algorithms import Batch, ConstrainedPPO, gae, monte_carlo_cost_advantages
 from controllers.eco_policy.training.config import TrainConfig, config_to_dict, robustness_on
 from controllers.eco_policy.training.env import BruceVecEnv
 
@@ -159,8 +159,8 @@ class Trainer:
         adv, ret = gae(rew_buf, val_buf, done_buf, last_values, a.gamma, a.lam)
         if a.cost_critic:
             cadv, cret = gae(cost_buf, cval_buf, done_buf, last_cost_values, a.cost_gamma, a.cost_lam)
-        else:  # Monte Carlo cost returns (paper), truncated at the rollout's end
-            cadv, cret = gae(cost_buf, torch.zeros_like(cost_buf), done_buf, torch.zeros(n), a.cost_gamma, 1.0)
+        else:  # Monte Carlo cost returns (paper), truncated at the rollout's end, per-step baseline
+            cadv, cret = monte_carlo_cost_advantages(cost_buf, done_buf, a.cost_gamma), None
         flat = lambda x: x.reshape(t_steps * n, *x.shape[2:])
         batch = Batch(flat(obs_buf), flat(cobs_buf), flat(act_buf), flat(logp_buf), flat(val_buf), flat(ret), flat(adv),
                       flat(cadv), flat(cval_buf) if a.cost_critic else None, flat(cret) if a.cost_critic else None)
