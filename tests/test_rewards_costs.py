@@ -54,10 +54,20 @@ def test_total_reward_scaling_and_clipping():
     assert R.total_reward(terms, scales, 0.01, only_positive=True).tolist() == pytest.approx([0.01, 0.0])
 
 
-def test_reward_sets_have_the_papers_scales():
-    assert len(R.PAPER.scales) == 12
-    assert R.PAPER.scales["tracking_lin_vel"] == 1.2 and R.PAPER.scales["action_smoothness"] == -0.002
-    assert set(R.PAPER.scales) <= set(R.AUTHORS.scales)
+def test_reward_sets_prefer_tracking_the_command_to_standing_still():
+    """With every other term equal, walking at the commanded 0.1 m/s earns more than standing
+    still, and more than walking at twice the command, in both reward sets."""
+    cmd = np.array([[0.1, 0.0]])
+    for rset in (R.PAPER, R.AUTHORS):
+        def tracking_reward(vx):
+            vel = np.array([[vx, 0.0]])
+            terms = {"tracking_lin_vel": R.tracking_lin_vel(cmd, vel)}
+            if "low_speed" in rset.scales:
+                terms["low_speed"] = R.low_speed(cmd[:, 0], vel[:, 0])
+                terms["track_vel_hard"] = R.track_vel_hard(cmd, vel, np.zeros(1), np.zeros(1))
+            return R.total_reward(terms, {k: rset.scales[k] for k in terms}, 0.01, only_positive=False)[0]
+        assert tracking_reward(0.1) > tracking_reward(0.0) and tracking_reward(0.1) > tracking_reward(0.2), rset.name
+    assert set(R.PAPER.scales) <= set(R.AUTHORS.scales)  # the authors' set extends the paper's table
 
 
 def test_mirror_maps_are_involutions():

@@ -25,8 +25,10 @@ def test_two_iterations_of_every_algorithm(tmp_path, algo):
     assert train_main(["--algo", algo, "--iterations", "2", "--out", str(out), *SMALL]) == 0
     log = rows(out / "progress.csv")
     assert [r["iteration"] for r in log] == ["1", "2"]
-    assert all(np.isfinite(float(r["energy_cost_w"])) for r in log)
-    assert "reward/tracking_lin_vel" in log[0]
+    assert [int(r["env_steps"]) for r in log] == [64 * 8, 2 * 64 * 8]  # --num-envs x --steps-per-env per iteration
+    assert all(0.0 < float(r["energy_cost_w"]) < 200.0 for r in log)  # motors do work, below 10 joints x 10.5 Nm x 2 rad/s
+    assert 0.0 <= float(log[0]["reward/tracking_lin_vel"]) <= 1.0
+    assert float(log[0]["action_std"]) == pytest.approx(0.5, rel=0.05)  # the configured initial std
     policy, cfg = load_checkpoint(out / "checkpoint.pt")
     assert cfg["algo"]["algo"] == algo
     assert (out / "tb").is_dir()

@@ -284,8 +284,12 @@ class ConstrainedPPO:
                     loss_pi = loss_pi * 0.0
 
                 value = self.policy.critic(critic_in[i]).squeeze(-1)
-                v_clipped = batch.values[i] + (value - batch.values[i]).clamp(-cfg.value_clip, cfg.value_clip)
-                loss_v = torch.max((value - batch.returns[i]) ** 2, (v_clipped - batch.returns[i]) ** 2).mean()
+                if actor_frozen:  # a fresh critic warming up: clipped at +-0.2 around its old values, it
+                    # needed ~40 iterations to reach returns of ~8 (explained variance 0.5 after 40)
+                    loss_v = ((value - batch.returns[i]) ** 2).mean()
+                else:
+                    v_clipped = batch.values[i] + (value - batch.values[i]).clamp(-cfg.value_clip, cfg.value_clip)
+                    loss_v = torch.max((value - batch.returns[i]) ** 2, (v_clipped - batch.returns[i]) ** 2).mean()
                 if batch.cost_returns is not None and len(self.policy.cost_critics):
                     cost_value = self.policy.cost_critics[0](critic_in[i]).squeeze(-1)
                     loss_v = loss_v + ((cost_value - batch.cost_returns[i]) ** 2).mean()
