@@ -193,13 +193,16 @@ def test_every_config_field_is_a_flag_with_its_default_and_sets_the_config(tmp_p
     out = tmp_path / "run"
     assert train_main(["--algo", "ppo", "--iterations", "1", "--no-curriculum", "--out", str(out), *SMALL,
                        "--algo.num-epochs", "3", "--env.randomization.floor-friction", "0.5,1.5",
-                       "--env.perturbations.push-interval-s", "none"]) == 0
+                       "--env.perturbations.push-interval-s", "none", "--reward-scale", "track_vel_hard=2.0"]) == 0
     import json
 
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["algo"]["num_epochs"] == 3
     assert cfg["env"]["randomization"]["floor_friction"] == [0.5, 1.5]
     assert cfg["env"]["perturbations"]["push_interval_s"] is None
+    assert cfg["env"]["reward_scales_override"] == [["track_vel_hard", 2.0]]
+    with pytest.raises(SystemExit):
+        train_main(["--reward-scale", "no_such_term=1", "--out", str(tmp_path / "bad"), *SMALL])
     capsys.readouterr()
     assert train_main(["--resume", str(out), "--iterations", "2", "--algo.num-epochs", "4"]) == 2
     err = capsys.readouterr().err.strip()

@@ -43,6 +43,7 @@ def build_config(args) -> TrainConfig:
     episode_s = given_fields(args).get("env.episode_length_s", EnvConfig.episode_length_s)
     coef = DEFAULT_ENERGY_COEF if args.energy_coef is None else args.energy_coef
     overrides = (("energy", -coef),) if args.algo == "ppo" and coef else ()
+    overrides = tuple(dict(overrides, **dict(args.reward_scale or ())).items())
     env = robust_env(EnvConfig(
         num_envs=args.num_envs, physics_dt_s=args.physics_dt, command_vx_mps=(lo, hi), command_vy_mps=args.vy_range,
         command_yaw_radps=args.yaw_rate_range, reward_set=args.reward_set, reward_scales_override=overrides,
@@ -111,6 +112,22 @@ def _numbers(count: int):
 _pair = _numbers(2)
 
 
+def _reward_scale(text: str) -> tuple[str, float]:
+    from controllers.eco_policy.training import rewards as R
+
+    name, sep, value = text.partition("=")
+    known = sorted({k for rs in R.REWARD_SETS.values() for k in rs.scales} | {"energy"})
+    if not sep or name not in known:
+        raise argparse.ArgumentTypeError(f"expected TERM=SCALE with TERM one of {', '.join(known)}; got {text!r}")
+    try:
+        scale = float(value)
+    except ValueError:
+        scale = math.nan
+    if not math.isfinite(scale):
+        raise argparse.ArgumentTypeError(f"the scale in {text!r} must be a finite number")
+    return name, scale
+
+
 SET_BY_FLAGS = (
     "iterations", "steps_per_env", "seed", "save_every", "reference_fade", "init_from", "keep_start_std",
     "critic_warmup_iterations", "bc_weight", "bc_until_iteration", "freeze_obs_norm", "energy_limit_schedule",
@@ -164,6 +181,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--reward-set", default=EnvConfig.reward_set, choices=("paper", "authors"),
                    help="the ECO authors' (Humanoid-Gym style, with low-speed and hard-tracking terms) or the paper's "
                         "table; with the paper's, assisted robots learned to step in place")
+    p.add_argument("--reward-scale", type=_reward_scale, action="append", metavar="TERM=SCALE",
+                   help="set one reward term's scale (repeatable), e.g. track_vel_hard=2.0 (the authors' set: 0.5); "
+                        "recorded in the configuration")
     p.add_argument("--obs-frames", type=int, default=EnvConfig.obs_frames, help="stacked policy frames (paper: 15)")
     p.add_argument("--no-curriculum", action="store_true",
                    help="no training wheels: no assist, reference only by --reference-fade")
@@ -209,6 +229,8 @@ def main(argv=None) -> int:
 
     fields = given_fields(args)
     if args.resume:
+        if args.reward_scale:
+            fields = {"reward_scale": None, **fields}
         if fields:
             print(f"error: --{next(iter(fields)).replace('_', '-')}: configuration fields are fixed at --resume "
                   "(the phase flags --speed-range, --robust, --energy-* and the gate flags can change)", file=sys.stderr)
