@@ -200,7 +200,7 @@ def test_every_config_field_is_a_flag_with_its_default_and_sets_the_config(tmp_p
     assert cfg["algo"]["num_epochs"] == 3
     assert cfg["env"]["randomization"]["floor_friction"] == [0.5, 1.5]
     assert cfg["env"]["perturbations"]["push_interval_s"] is None
-    assert cfg["env"]["reward_scales_override"] == [["track_vel_hard", 2.0]]
+    assert ["track_vel_hard", 2.0] in cfg["env"]["reward_scales_override"]  # next to PPO's energy penalty
     with pytest.raises(SystemExit):
         train_main(["--reward-scale", "no_such_term=1", "--out", str(tmp_path / "bad"), *SMALL])
     capsys.readouterr()
