@@ -10,6 +10,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import sys
 import tempfile
 import traceback
@@ -78,8 +79,12 @@ def digest(payload) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def file_digest(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+def model_digest(path: str | Path) -> str:
+    """Digest of an MJCF file without its XML comments and with whitespace collapsed: editing the
+    documentation in the model file does not invalidate stored results, any change to what
+    MuJoCo compiles does."""
+    text = " ".join(re.sub(r"<!--.*?-->", "", Path(path).read_text(), flags=re.S).split())
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def controller_fingerprint(name: str, controller=None, **kwargs) -> str:
@@ -91,7 +96,7 @@ def controller_fingerprint(name: str, controller=None, **kwargs) -> str:
 
     controller = controller if controller is not None else resolve(name, **kwargs)
     own = controller.fingerprint() if hasattr(controller, "fingerprint") else None
-    return digest({"name": name, "kwargs": kwargs, "files": own, "model": file_digest(MODEL_FILE)})
+    return digest({"name": name, "kwargs": kwargs, "files": own, "model": model_digest(MODEL_FILE)})
 
 
 def episode_config(spec: TrialSpec) -> EpisodeConfig:

@@ -195,3 +195,14 @@ def test_view_accepts_what_compare_accepts(tmp_path, capsys):
                     "--no-live"])
     assert rc == 0 and html.stat().st_size > 0
     assert "did not fall" in capsys.readouterr().out
+
+
+def test_the_model_digest_ignores_comments_but_not_physics(tmp_path):
+    from evaluation.trials import model_digest
+    from sim.robot import MODEL_FILE
+
+    text = MODEL_FILE.read_text()
+    commented, changed = tmp_path / "a.xml", tmp_path / "b.xml"
+    commented.write_text(text.replace("<mujoco", "<!-- a new note -->\n<mujoco", 1))
+    changed.write_text(text.replace('timestep="0.001"', 'timestep="0.002"', 1))
+    assert model_digest(commented) == model_digest(MODEL_FILE) != model_digest(changed)

@@ -1,12 +1,11 @@
 <!--
   BRUCE kid-sized humanoid (16 DoF: 5 per leg, 3 per arm), the project's own MJCF.
 
-  Source of the numbers: BRUCE-OP public robot description (Westwood Robotics), as
-  tabulated in shared/bruce/FACTS.md: link masses, CoMs, inertias, joint origins (URDF
-  rpy, hence eulerseq="XYZ" = extrinsic roll-pitch-yaw) and axes. Joint ranges of the
-  legs follow the ECO authors' own BRUCE model (shared/bruce/ECO_CODE_FACTS.md), since the
-  hip yaw / roll ranges of the public description use another zero convention; the ankle
-  range is their URDF's +-0.8 rad. Leg torque limit 10.5 Nm: the paper (peak actuator torque).
+  Source of the numbers: BRUCE-OP public robot description (Westwood Robotics): link
+  masses, CoMs, inertias, joint origins (URDF rpy, hence eulerseq="XYZ" = extrinsic
+  roll-pitch-yaw) and axes. Joint ranges of the legs follow the ECO authors' own BRUCE
+  model (their public code, bigai-ai/ECO-humanoid), since the hip yaw / roll ranges of the
+  public description use another zero convention; the ankle range is their URDF's +-0.8 rad. Leg torque limit 10.5 Nm: the paper (peak actuator torque).
 
   Conventions:
   - q = 0 is straight legs; joint order per leg: hip_yaw, hip_roll, hip_pitch,
