@@ -42,6 +42,16 @@ def rotate_inverse(quat_wxyz, v) -> np.ndarray:
     return _rotation(quat_wxyz).apply(v, inverse=True)
 
 
+def to_heading_frame(yaw_rad, v) -> np.ndarray:
+    """World vectors (N, 3) into the heading frames (rotated by yaw about the vertical) of N robots."""
+    return Rotation.from_euler("z", np.asarray(yaw_rad, dtype=float).reshape(-1, 1)).apply(v, inverse=True)
+
+
+def from_heading_frame(yaw_rad, v) -> np.ndarray:
+    """Heading-frame vectors (N, 3) of N robots into the world."""
+    return Rotation.from_euler("z", np.asarray(yaw_rad, dtype=float).reshape(-1, 1)).apply(v)
+
+
 def cos_tilt(quat_wxyz) -> np.ndarray:
     """Cosine of the angle between the body z axis and the world vertical, (..., 4) -> (...)."""
     q = np.asarray(quat_wxyz, dtype=float)

@@ -28,3 +28,10 @@ def test_rotations_match_mujoco_frames():
         np.testing.assert_allclose(R.rotate_inverse(q[None], v[None])[0], frame.T @ v, atol=1e-12)
         assert abs(R.cos_tilt(q) - frame[2, 2]) < 1e-12
         assert abs(R.yaw(q) - np.arctan2(frame[1, 0], frame[0, 0])) < 1e-12
+
+
+def test_heading_frame_round_trip_and_direction():
+    yaw = np.array([0.0, np.pi / 2, -0.3])
+    v = np.array([[1.0, 0.0, 0.5], [1.0, 0.0, 0.0], [0.2, -0.1, 0.0]])
+    assert np.allclose(R.from_heading_frame(yaw, R.to_heading_frame(yaw, v)), v)
+    assert np.allclose(R.to_heading_frame(yaw[1:2], v[1:2]), [[0.0, -1.0, 0.0]])  # facing +y, world +x is to the right

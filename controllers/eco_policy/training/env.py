@@ -26,7 +26,9 @@ from controllers.eco_policy.training.randomization import (
     ObsNoise, Perturbations, Randomization, ramped, scaled_noise, scaled_perturbations,
 )
 from sim.harness import FallCriteria, fall_flags
-from sim.rotations import cos_tilt, euler_xyz, quat_from_euler_xyz, rotate, rotate_inverse
+from sim.rotations import (
+    cos_tilt, euler_xyz, from_heading_frame, quat_from_euler_xyz, rotate, rotate_inverse, to_heading_frame,
+)
 from sim.robot import (
     KD_LEG, KP_LEG, LEG_JOINT_KINDS, NOMINAL_ARM_Q, NOMINAL_LEG_Q, RobotIndex, load_model, nominal_qpos,
     set_leg_actuation,
@@ -269,10 +271,8 @@ class BruceVecEnv:
         z_body = rotate(quat, np.tile([0.0, 0.0, 1.0], (len(quat), 1)))
         tilt_axis = np.cross(z_body, [0.0, 0.0, 1.0])[:, :2]
         ang_vel_world = rotate(quat, qvel[:, self.index.base_angvel])[:, :2]
-        yaw = euler_xyz(quat)[:, 2]
-        c, s = np.cos(yaw), np.sin(yaw)
-        cmd = self.commands
-        cmd_world = np.stack([c * cmd[:, 0] - s * cmd[:, 1], s * cmd[:, 0] + c * cmd[:, 1]], axis=1)
+        cmd = np.concatenate([self.commands[:, :2], np.zeros((len(quat), 1))], axis=1)
+        cmd_world = from_heading_frame(euler_xyz(quat)[:, 2], cmd)[:, :2]
         vel_error = cmd_world - qvel[:, self.index.base_linvel][:, :2]
         return assist_wrench(tilt_axis, ang_vel_world, vel_error, self.mass, self.assist_scale,
                              self.cfg.assist)
@@ -366,9 +366,8 @@ class BruceVecEnv:
         quat = qpos[:, idx.base_quat]
         rpy = euler_xyz(quat)
         yaw = rpy[:, 2]
-        c, s = np.cos(yaw), np.sin(yaw)
         v = qvel[:, idx.base_linvel]
-        vel_heading = np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
+        vel_heading = to_heading_frame(yaw, v)
         ang_vel_base = qvel[:, idx.base_angvel]
         gravity_b = rotate_inverse(quat, np.tile([0.0, 0.0, -1.0], (len(quat), 1)))
         touch = sensors[:, idx.sens_touch]
@@ -384,10 +383,11 @@ class BruceVecEnv:
         self.contact_prev = contact
         qd = qvel[:, idx.leg_dof]
         feet_xy = foot_pos.mean(axis=2)[..., :2]
-        feet_lateral = np.abs(-s * (feet_xy[:, 1, 0] - feet_xy[:, 0, 0]) + c * (feet_xy[:, 1, 1] - feet_xy[:, 0, 1]))
+        left_minus_right = np.concatenate([feet_xy[:, 1] - feet_xy[:, 0], np.zeros((len(yaw), 1))], axis=1)
+        feet_lateral = np.abs(to_heading_frame(yaw, left_minus_right)[:, 1])
         ctx = dict(
             cmd=self.commands, vel_heading=vel_heading, ang_vel_base=ang_vel_base,
-            yaw_rate=self._yaw_rate(quat, ang_vel_base),
+            yaw_rate=rotate(quat, ang_vel_base)[:, 2],
             air_time=air_time, first_contact=first_contact, foot_vel_xy=foot_vel.mean(axis=2)[..., :2],
             contact=contact, foot_height=foot_height, stance=spec.stance_mask(self.phase()),
             roll_pitch=rpy[:, :2], gravity_b=gravity_b, foot_force=foot_force,
@@ -401,15 +401,6 @@ class BruceVecEnv:
         self.vel_prev = v.copy()
         self._last_sensors = dict(contact=contact, rpy=rpy, vel_heading=vel_heading)
         return ctx
-
-    @staticmethod
-    def _yaw_rate(quat, ang_vel_base):
-        """World z component of the base angular velocity."""
-        w, x, y, z = quat.T
-        r20 = 2 * (x * z - w * y)
-        r21 = 2 * (y * z + w * x)
-        r22 = 1 - 2 * (x * x + y * y)
-        return r20 * ang_vel_base[:, 0] + r21 * ang_vel_base[:, 1] + r22 * ang_vel_base[:, 2]
 
     # ------------------------------------------------------------------ observations
     def _observe(self, ids, fill_history: bool, reset_ids=None):
@@ -430,9 +421,7 @@ class BruceVecEnv:
         frame[:, spec.SLICE_ROLL_PITCH] += self.euler_bias + (self.rng.normal(0, noise.euler_rad, (n, 2)) if noise.euler_rad else 0)
 
         yaw = rpy[:, 2]
-        c, s = np.cos(yaw), np.sin(yaw)
-        v = qvel[:, idx.base_linvel]
-        vel_heading = np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
+        vel_heading = to_heading_frame(yaw, qvel[:, idx.base_linvel])
         contact = (self._last_sensors["contact"] if self._last_sensors is not None else np.ones((n, 2), bool)).astype(float)
         critic = np.concatenate([
             frame_clean, vel_heading * spec.OBS_SCALES["lin_vel"], yaw[:, None], self.push_force[:, :2] / 10.0,

@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import copy
-import csv
 import json
 import math
-import os
 import shutil
 import time
 from pathlib import Path
@@ -19,15 +17,11 @@ from controllers.eco_policy import spec
 from controllers.eco_policy.networks import ActorCritic
 from controllers.eco_policy.policy import CheckpointError, load_checkpoint
 from controllers.eco_policy.training import curriculum as C
-from controllers.eco_policy.training.algorithms import Batch, ConstrainedPPO, gae, monte_carlo_cost_advantages
+from controllers.eco_policy.training.algorithms import ConstrainedPPO
 from controllers.eco_policy.training.config import TrainConfig, config_to_dict, robustness_on
 from controllers.eco_policy.training.env import BruceVecEnv
-
-
-def _save_atomic(obj, path: Path) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+from controllers.eco_policy.training.run_files import append_phase, append_progress, save_atomic, truncate_progress
+from controllers.eco_policy.training.storage import RolloutStorage
 
 
 def make_policy(cfg: TrainConfig, num_obs: int, num_critic_obs: int) -> ActorCritic:
@@ -106,11 +100,7 @@ class Trainer:
     def collect(self):
         cfg, env, pol = self.cfg, self.env, self.policy
         t_steps, n = cfg.steps_per_env, env.num_envs
-        obs_buf = torch.zeros(t_steps, n, env.num_obs)
-        cobs_buf = torch.zeros(t_steps, n, env.num_critic_obs)
-        act_buf = torch.zeros(t_steps, n, spec.ACTIONS)
-        logp_buf, val_buf, rew_buf, cost_buf, done_buf = (torch.zeros(t_steps, n) for _ in range(5))
-        cval_buf = torch.zeros(t_steps, n)
+        store = RolloutStorage.empty(t_steps, n, env.num_obs, env.num_critic_obs, spec.ACTIONS)
         finished_len, finished_ret, falls, terms_sum = [], [], 0, {}
         vx_sum = command_vx_sum = 0.0
         inference_s, physics_before, start = 0.0, env.physics_s, time.perf_counter()
@@ -127,7 +117,7 @@ class Trainer:
                 logp = dist.log_prob(actions).sum(-1)
                 values = pol.value(cobs_t)
                 if len(pol.cost_critics):
-                    cval_buf[t] = pol.cost_values(cobs_t)[0]
+                    store.cost_values[t] = pol.cost_values(cobs_t)[0]
             inference_s += time.perf_counter() - tick
             self.obs, self.critic_obs, reward, energy, fallen, timed_out, info = env.step(actions.numpy())
             reward = torch.from_numpy(reward)
@@ -142,10 +132,8 @@ class Trainer:
             falls += int(fallen.sum())
             # time-out bootstrapping: the episode did not end, the clock did
             reward = reward + cfg.algo.gamma * values * torch.from_numpy(timed_out.astype(np.float32))
-            obs_buf[t], cobs_buf[t], act_buf[t] = obs_t, cobs_t, actions
-            logp_buf[t], val_buf[t], rew_buf[t] = logp, values, reward
-            cost_buf[t] = torch.from_numpy(energy.astype(np.float32))
-            done_buf[t] = torch.from_numpy(done.astype(np.float32))
+            store.add(t, obs=obs_t, critic_obs=cobs_t, actions=actions, log_prob=logp, values=values, rewards=reward,
+                      costs=torch.from_numpy(energy.astype(np.float32)), dones=torch.from_numpy(done.astype(np.float32)))
             for k, v in info["terms"].items():
                 terms_sum[k] = terms_sum.get(k, 0.0) + v / t_steps
         physics_s = env.physics_s - physics_before
@@ -155,16 +143,8 @@ class Trainer:
         with torch.no_grad():
             last_values = pol.value(torch.from_numpy(self.critic_obs))
             last_cost_values = pol.cost_values(torch.from_numpy(self.critic_obs))[0] if len(pol.cost_critics) else torch.zeros(n)
-        a = cfg.algo
-        adv, ret = gae(rew_buf, val_buf, done_buf, last_values, a.gamma, a.lam)
-        if a.cost_critic:
-            cadv, cret = gae(cost_buf, cval_buf, done_buf, last_cost_values, a.cost_gamma, a.cost_lam)
-        else:  # Monte Carlo cost returns (paper), truncated at the rollout's end, per-step baseline
-            cadv, cret = monte_carlo_cost_advantages(cost_buf, done_buf, a.cost_gamma), None
-        flat = lambda x: x.reshape(t_steps * n, *x.shape[2:])
-        batch = Batch(flat(obs_buf), flat(cobs_buf), flat(act_buf), flat(logp_buf), flat(val_buf), flat(ret), flat(adv),
-                      flat(cadv), flat(cval_buf) if a.cost_critic else None, flat(cret) if a.cost_critic else None)
-        stats = dict(energy_cost_w=float(cost_buf.mean()), reward_per_step=float(rew_buf.mean()),
+        batch = store.batch(cfg.algo, last_values, last_cost_values)
+        stats = dict(energy_cost_w=float(store.costs.mean()), reward_per_step=float(store.rewards.mean()),
                      fall_rate=falls / (t_steps * n), episode_length_s=float(np.mean(finished_len)) if finished_len else math.nan,
                      episode_reward=float(np.mean(finished_ret)) if finished_ret else math.nan)
         dt = cfg.env.policy_dt_s
@@ -232,26 +212,8 @@ class Trainer:
 
     # ------------------------------------------------------------------ logging and checkpoints
     def _log(self, row: dict, terms: dict) -> None:
-        path = self.out / "progress.csv"
         record = {**row, **{f"reward/{k}": v for k, v in terms.items()}}
-        fields = list(self.CSV_FIELDS) + [f"reward/{k}" for k in sorted(terms)]
-        if path.exists():
-            with open(path, newline="") as fh:
-                header = next(csv.reader(fh), [])
-            if set(fields) - set(header):  # e.g. a resumed run with another reward set: widen the file
-                with open(path, newline="") as fh:
-                    old = list(csv.DictReader(fh))
-                header += [f for f in fields if f not in header]
-                with open(path, "w", newline="") as fh:
-                    w = csv.DictWriter(fh, fieldnames=header)
-                    w.writeheader()
-                    w.writerows(old)
-            fields = header
-        with open(path, "a", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
-            if fh.tell() == 0:
-                w.writeheader()
-            w.writerow(record)
+        append_progress(self.out / "progress.csv", record, list(self.CSV_FIELDS) + [f"reward/{k}" for k in sorted(terms)])
         if self.writer is not None:
             for k, v in row.items():
                 if isinstance(v, (int, float)) and math.isfinite(v):
@@ -263,7 +225,7 @@ class Trainer:
         cfg_dict = config_to_dict(self.cfg)
         actor_only = {k: v for k, v in self.policy.state_dict().items() if k.startswith(("actor.", "log_std", "obs_norm."))}
         assist, reference = self.trained_scales
-        _save_atomic({"format": "bruce-eco-policy-v1", "config": cfg_dict, "policy": actor_only,
+        save_atomic({"format": "bruce-eco-policy-v1", "config": cfg_dict, "policy": actor_only,
                       "assist_scale": assist, "reference_scale": reference,
                       "robust_scale": self.env.robust_scale if self.robust_scale is not None else 0.0,
                       "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s},
@@ -271,7 +233,7 @@ class Trainer:
         snapshots = self.out / "snapshots"
         snapshots.mkdir(exist_ok=True)
         shutil.copyfile(self.out / "checkpoint.pt", snapshots / f"it{self.iteration:05d}.pt")
-        _save_atomic({"policy": self.policy.state_dict(), "learner": self.learner.state_dict(),
+        save_atomic({"policy": self.policy.state_dict(), "learner": self.learner.state_dict(),
                       "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
                       "curriculum_weight": self.weight, "trained_scales": self.trained_scales,
                       "robust_scale": self.robust_scale,
@@ -282,12 +244,8 @@ class Trainer:
 
     def record_phase(self, changes: dict) -> None:
         """Append a phase change (settings changed at --resume) to phases.json."""
-        path = self.out / "phases.json"
-        phases = json.loads(path.read_text()) if path.exists() else []
-        phases.append({"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s, **changes})
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(phases, indent=1))
-        os.replace(tmp, path)
+        append_phase(self.out / "phases.json",
+                     {"iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s, **changes})
 
     def _load_resume(self, path: Path) -> None:
         if not path.exists():
@@ -306,12 +264,7 @@ class Trainer:
         self.ep_return, self.ep_length = state["ep_return"], state["ep_length"]
         torch.set_rng_state(state["torch_rng"])
         self.generator.set_state(state["generator"])
-        # drop progress rows written after the checkpoint, so the CSV continues seamlessly
-        csv_path = self.out / "progress.csv"
-        if csv_path.exists():
-            lines = csv_path.read_text().splitlines(keepends=True)
-            keep = [lines[0]] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= self.iteration]
-            csv_path.write_text("".join(keep))
+        truncate_progress(self.out / "progress.csv", self.iteration)  # the CSV continues seamlessly
 
     def train(self, progress: bool = True) -> None:
         bar = tqdm(total=self.cfg.iterations, initial=self.iteration, desc=f"train {self.cfg.algo.algo}",
