@@ -120,18 +120,20 @@ class EpisodeRecord:
     foot_touch_n: np.ndarray  # (n, 4) touch sensors, FOOT_POINTS order
     command: np.ndarray  # (n, 3)
     leg_qpos_index: np.ndarray  # (10,) where the leg joints sit in qpos
+    base_qpos_index: np.ndarray  # (7,) the base's free joint in qpos: position, then quaternion w x y z
+    base_qvel_index: np.ndarray  # (3,) the base's linear velocity in qvel
 
     @property
     def base_pos(self) -> np.ndarray:
-        return self.qpos[:, 0:3]
+        return self.qpos[:, self.base_qpos_index[:3]]
 
     @property
     def base_quat(self) -> np.ndarray:
-        return self.qpos[:, 3:7]
+        return self.qpos[:, self.base_qpos_index[3:]]
 
     @property
     def base_linvel(self) -> np.ndarray:
-        return self.qvel[:, 0:3]
+        return self.qvel[:, self.base_qvel_index]
 
     @property
     def q_leg(self) -> np.ndarray:
@@ -179,7 +181,8 @@ class EpisodeResult:
         path = Path(path)
         rec = self.record
         arrays = {name: getattr(rec, name) for name in
-                  ("t", "qpos", "qvel", "tau", "qd_leg", "foot_touch_n", "command", "leg_qpos_index")}
+                  ("t", "qpos", "qvel", "tau", "qd_leg", "foot_touch_n", "command", "leg_qpos_index",
+                   "base_qpos_index", "base_qvel_index")}
         meta = dict(controller=self.controller, fell=self.fell, fall_reason=self.fall_reason or "",
                     fall_time_s=np.nan if self.fall_time_s is None else self.fall_time_s,
                     error=self.error or "", total_mass_kg=self.total_mass_kg,
@@ -375,6 +378,7 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
         t=t_rec[rows], qpos=qpos_rec[rows], qvel=qvel_rec[rows], tau=sens_rec[rows, idx.sens_tau].copy(),
         qd_leg=sens_rec[rows, idx.sens_qd].copy(), foot_touch_n=sens_rec[rows, idx.sens_touch].copy(),
         command=cmd_rec[rows], leg_qpos_index=idx.leg_qpos.copy(),
+        base_qpos_index=np.r_[idx.base_pos, idx.base_quat], base_qvel_index=np.r_[idx.base_linvel],
     )
     d.xfrc_applied[:] = 0.0
     return EpisodeResult(

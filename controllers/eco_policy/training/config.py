@@ -111,7 +111,7 @@ def energy_threshold_j_for(speed_mps: float) -> float:
     return 60.0 + (speed_mps - 0.10) * 200.0
 
 
-DEFAULT_SPEED_RANGE = (0.05, 0.35)
+DEFAULT_SPEED_RANGE = EnvConfig.command_vx_mps
 DEFAULT_ENERGY_COEF = 0.001
 
 

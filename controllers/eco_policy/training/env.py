@@ -49,8 +49,9 @@ class EnvConfig:
     """Policy step (s): 100 Hz as in the paper; the PD loop runs at every physics step."""
     episode_length_s: float = 24.0
     """Episode length (s), the paper's; the energy threshold in J is per episode of this length."""
-    command_vx_mps: tuple = (0.1, 0.1)
-    """Forward speed command range (m/s), sampled per episode."""
+    command_vx_mps: tuple = (0.05, 0.35)
+    """Forward speed command range (m/s), sampled per episode: one command-conditioned policy (the
+    recipe's range: above 0.1 m/s standing still earns much less tracking reward than walking)."""
     command_vy_mps: tuple = (0.0, 0.0)
     """Lateral speed command range (m/s)."""
     command_yaw_radps: tuple = (0.0, 0.0)
