@@ -46,6 +46,8 @@ def _inertia(mj: mujoco.MjModel, body: int) -> pin.Inertia:
 
 def build_pinocchio(mj: mujoco.MjModel) -> PinRobot:
     """Pinocchio model with a free-flyer base and one revolute joint per MuJoCo hinge."""
+    if mj.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE or mj.jnt_qposadr[0] != 0 or mj.jnt_dofadr[0] != 0:
+        raise ValueError("the model's first joint must be the base's free joint (qpos 0..6, qvel 0..5)")
     model = pin.Model()
     model.name = "bruce"
     body_joint = {0: 0}  # mujoco body id -> pinocchio joint id it hangs on
@@ -86,19 +88,27 @@ def build_pinocchio(mj: mujoco.MjModel) -> PinRobot:
     return PinRobot(model=model, foot_frames=tuple(foot_frames))
 
 
+BASE_QUAT_Q = slice(3, 7)
+"""The base quaternion in qpos: the free joint is the model's first joint (position, then
+quaternion; checked by ``build_pinocchio``), in MuJoCo as in Pinocchio's free flyer."""
+BASE_LINVEL_V = slice(0, 3)
+"""The base linear velocity in qvel / v (the free joint's first three dofs)."""
+_WXYZ_TO_XYZW = [1, 2, 3, 0]
+
+
 def q_from_mujoco(qpos: np.ndarray) -> np.ndarray:
     """MuJoCo qpos -> Pinocchio q (base quaternion reordered to x, y, z, w)."""
     q = np.array(qpos, dtype=float, copy=True)
-    q[3:7] = qpos[[4, 5, 6, 3]]
+    q[BASE_QUAT_Q] = np.asarray(qpos)[BASE_QUAT_Q][_WXYZ_TO_XYZW]
     return q
 
 
 def velocity_map(qpos: np.ndarray, nv: int) -> np.ndarray:
     """T with v_mujoco = T v_pinocchio, (nv, nv)."""
     rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, np.asarray(qpos[3:7], dtype=float))
+    mujoco.mju_quat2Mat(rot, np.asarray(qpos[BASE_QUAT_Q], dtype=float))
     t = np.eye(nv)
-    t[0:3, 0:3] = rot.reshape(3, 3)
+    t[BASE_LINVEL_V, BASE_LINVEL_V] = rot.reshape(3, 3)
     return t
 
 
@@ -106,6 +116,6 @@ def v_from_mujoco(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
     """MuJoCo qvel -> Pinocchio v (base linear velocity rotated into the base frame)."""
     v = np.array(qvel, dtype=float, copy=True)
     rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, np.asarray(qpos[3:7], dtype=float))
-    v[0:3] = rot.reshape(3, 3).T @ qvel[0:3]
+    mujoco.mju_quat2Mat(rot, np.asarray(qpos[BASE_QUAT_Q], dtype=float))
+    v[BASE_LINVEL_V] = rot.reshape(3, 3).T @ np.asarray(qvel)[BASE_LINVEL_V]
     return v
