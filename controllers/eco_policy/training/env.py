@@ -22,6 +22,7 @@ from mujoco import rollout
 from controllers.eco_policy import spec
 from controllers.eco_policy.training import rewards as R
 from controllers.eco_policy.training.curriculum import Assist, assist_wrench
+from controllers.eco_policy.training.observations import critic_frame, noisy_policy_frame, push_frame
 from controllers.eco_policy.training.randomization import (
     ObsNoise, Perturbations, Randomization, ramped, scaled_noise, scaled_perturbations,
 )
@@ -411,34 +412,14 @@ class BruceVecEnv:
         rpy = euler_xyz(qpos[:, idx.base_quat])
         frame_clean = spec.policy_frame(self.commands, self.phase(), qpos[:, idx.leg_qpos] - NOMINAL_LEG_Q,
                                         qvel[:, idx.leg_dof], qvel[:, idx.base_angvel], self.actions, rpy[:, :2])
-        noise = scaled_noise(cfg.noise, self.robust_scale)
-        frame = frame_clean.copy()
-        if noise.q_rad:
-            frame[:, spec.SLICE_Q] += self.rng.normal(0, noise.q_rad, (n, 10))
-        if noise.qd_radps:
-            frame[:, spec.SLICE_QD] += self.rng.normal(0, noise.qd_radps, (n, 10)) * spec.OBS_SCALES["dof_vel"]
-        if noise.ang_vel_radps:
-            frame[:, spec.SLICE_ANG_VEL] += self.rng.normal(0, noise.ang_vel_radps, (n, 3))
-        frame[:, spec.SLICE_ROLL_PITCH] += self.euler_bias + (self.rng.normal(0, noise.euler_rad, (n, 2)) if noise.euler_rad else 0)
-
+        frame = noisy_policy_frame(frame_clean, scaled_noise(cfg.noise, self.robust_scale), self.euler_bias, self.rng)
         yaw = rpy[:, 2]
-        vel_heading = to_heading_frame(yaw, qvel[:, idx.base_linvel])
         contact = (self._last_sensors["contact"] if self._last_sensors is not None else np.ones((n, 2), bool)).astype(float)
-        critic = np.concatenate([
-            frame_clean, vel_heading * spec.OBS_SCALES["lin_vel"], yaw[:, None], self.push_force[:, :2] / 10.0,
-            self.push_torque, self.friction[:, None], (self.mass / 2.5)[:, None],
-            spec.stance_mask(self.phase()).astype(float), contact], axis=1)
-        frame = np.clip(frame, -cfg.obs_clip, cfg.obs_clip).astype(np.float32)
-        critic = np.clip(critic, -cfg.obs_clip, cfg.obs_clip).astype(np.float32)
-
-        self.obs_hist = np.roll(self.obs_hist, -1, axis=1)
-        self.critic_hist = np.roll(self.critic_hist, -1, axis=1)
-        self.obs_hist[:, -1] = frame
-        self.critic_hist[:, -1] = critic
+        critic = critic_frame(frame_clean, to_heading_frame(yaw, qvel[:, idx.base_linvel]), yaw, self.push_force,
+                              self.push_torque, self.friction, self.mass, spec.stance_mask(self.phase()), contact)
         refill = ids if fill_history else reset_ids
-        if refill is not None and len(refill):
-            self.obs_hist[refill] = frame[refill, None, :]
-            self.critic_hist[refill] = critic[refill, None, :]
+        push_frame(self.obs_hist, np.clip(frame, -cfg.obs_clip, cfg.obs_clip).astype(np.float32), refill)
+        push_frame(self.critic_hist, np.clip(critic, -cfg.obs_clip, cfg.obs_clip).astype(np.float32), refill)
         return self.obs_hist.reshape(n, -1).copy(), self.critic_hist.reshape(n, -1).copy()
 
     # ------------------------------------------------------------------ exact resume
