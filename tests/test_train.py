@@ -207,3 +207,5 @@ def test_every_config_field_is_a_flag_with_its_default_and_sets_the_config(tmp_p
     assert train_main(["--resume", str(out), "--iterations", "2", "--algo.num-epochs", "4"]) == 2
     err = capsys.readouterr().err.strip()
     assert "fixed at --resume" in err and len(err.splitlines()) == 1
+    assert train_main(["--resume", str(out), "--iterations", "2", "--reward-scale", "low_speed=1"]) == 2
+    assert "--reward-scale: configuration fields are fixed" in capsys.readouterr().err

@@ -44,13 +44,7 @@ def reference_update(learner: ConstrainedPPO, batch: Batch, energy_w: float, mir
             loss.backward()
             torch.nn.utils.clip_grad_norm_(pol.parameters(), cfg.max_grad_norm)
             learner.optimizer.step()
-            kl = ((ratio - 1.0) - log_ratio).mean().item()
-            if kl > 2.0 * cfg.desired_kl:
-                learner.learning_rate = max(1e-5, learner.learning_rate / 1.5)
-            elif 0.0 < kl < 0.5 * cfg.desired_kl:
-                learner.learning_rate = min(1e-2, learner.learning_rate * 1.5)
-            for g in learner.optimizer.param_groups:
-                g["lr"] = learner.learning_rate
+            learner.adapt_learning_rate(((ratio - 1.0) - log_ratio).mean().item())  # the schedule is not under test
 
 
 @pytest.mark.parametrize("algo", ["eco", "ppo"])

@@ -165,9 +165,20 @@ class ConstrainedPPO:
         (1e-3 per weight per step) changed its action distribution by a KL of 10 in one iteration."""
         for p in [*self.policy.actor.parameters(), self.policy.log_std]:
             self.optimizer.state.pop(p, None)
+        self.set_learning_rate(learning_rate)
+
+    def set_learning_rate(self, learning_rate: float) -> None:
         self.learning_rate = learning_rate
         for g in self.optimizer.param_groups:
             g["lr"] = learning_rate
+
+    def adapt_learning_rate(self, kl: float) -> None:
+        """The adaptive schedule after a minibatch step: /1.5 above 2x the KL target, x1.5 below half
+        of it, within [1e-5, 1e-2]."""
+        if kl > 2.0 * self.cfg.desired_kl:
+            self.set_learning_rate(max(1e-5, self.learning_rate / 1.5))
+        elif 0.0 < kl < 0.5 * self.cfg.desired_kl:
+            self.set_learning_rate(min(1e-2, self.learning_rate * 1.5))
 
     # ------------------------------------------------------------ constraint bookkeeping
     def update_multipliers(self, energy_cost_w: float, mirror_cost: float) -> None:
@@ -304,12 +315,7 @@ class ConstrainedPPO:
                 with torch.no_grad():
                     kl = ((ratio - 1.0) - log_ratio).mean().item()
                     if cfg.schedule == "adaptive" and not actor_frozen:
-                        if kl > 2.0 * cfg.desired_kl:
-                            self.learning_rate = max(1e-5, self.learning_rate / 1.5)
-                        elif 0.0 < kl < 0.5 * cfg.desired_kl:
-                            self.learning_rate = min(1e-2, self.learning_rate * 1.5)
-                        for g in self.optimizer.param_groups:
-                            g["lr"] = self.learning_rate
+                        self.adapt_learning_rate(kl)
                     stats["loss_policy"] += loss_pi.item()
                     stats["loss_value"] += loss_v.item()
                     stats["entropy"] += entropy.item()
@@ -336,8 +342,6 @@ class ConstrainedPPO:
         with torch.no_grad():
             self.lambdas.copy_(state["lambdas"])
         self.lambda_optimizer.load_state_dict(state["lambda_optimizer"])
-        self.learning_rate = state["learning_rate"]
         self.crpo_target = state["crpo_target"]
         self.energy_limit_w = state.get("energy_limit_w", self.cfg.energy_limit_w)
-        for g in self.optimizer.param_groups:
-            g["lr"] = self.learning_rate
+        self.set_learning_rate(state["learning_rate"])

@@ -229,10 +229,9 @@ def main(argv=None) -> int:
 
     fields = given_fields(args)
     if args.resume:
-        if args.reward_scale:
-            fields = {"reward_scale": None, **fields}
-        if fields:
-            print(f"error: --{next(iter(fields)).replace('_', '-')}: configuration fields are fixed at --resume "
+        fixed = (["--reward-scale"] if args.reward_scale else []) + ["--" + f.replace("_", "-") for f in fields]
+        if fixed:
+            print(f"error: {fixed[0]}: configuration fields are fixed at --resume "
                   "(the phase flags --speed-range, --robust, --energy-* and the gate flags can change)", file=sys.stderr)
             return 2
         out = Path(args.resume)
