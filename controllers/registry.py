@@ -20,6 +20,8 @@ BUILTINS: dict[str, str] = {
     "stand": "controllers.basic:StandController",
     "zero": "controllers.basic:ZeroTorqueController",
     "mpc": "controllers.mpc.controller:MpcController",
+    "centroidal_mpc": "controllers.mpc.centroidal:CentroidalMpcController",
+    "mpc_pd": "controllers.eco_policy.training.imitation:PdTeacher",
     "wbc_balance": "controllers.wbc.balance:WbcBalanceController",
     "policy": "controllers.eco_policy.policy:PolicyController",
 }

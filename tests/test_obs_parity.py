@@ -21,8 +21,8 @@ SPEED = 0.15
 class Recording(PolicyController):
     def act(self, obs):
         out = super().act(obs)
-        self.seen_frames.append(self._history[-1].copy())
-        self.seen_histories.append(self._history.reshape(-1).copy())
+        self.seen_frames.append(self.history.stack[-1].copy())
+        self.seen_histories.append(self.history.stack.reshape(-1).copy())
         self.seen_actions.append(self.action.copy())
         return out
 

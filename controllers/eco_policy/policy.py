@@ -71,6 +71,41 @@ def load_checkpoint(path: str | Path) -> tuple[ActorCritic, dict]:
                     "assist_scale": float(blob.get("assist_scale", 0.0))}
 
 
+def gait_cycle_s(cfg: dict) -> float:
+    """The gait clock period a checkpoint was trained with (checkpoints before it was a setting: 0.55 s)."""
+    return float(cfg["env"].get("gait_cycle_s", spec.GAIT_CYCLE_S))
+
+
+class ObservationHistory:
+    """The deployed policy's stacked observation (frames x 40, oldest first) built from harness
+    observations: the one builder of the policy controller and of the imitation data."""
+
+    def __init__(self, frames: int, clip: float, cycle_s: float, t0_s: float):
+        self.frames, self.clip, self.cycle_s, self.t0_s = frames, clip, cycle_s, t0_s
+        self.stack: np.ndarray | None = None
+
+    def phase(self, t_s: float) -> float:
+        """Gait clock phase in cycles, from the time since reset."""
+        return ((t_s - self.t0_s) / self.cycle_s) % 1.0
+
+    def frame(self, obs: Observation, last_action: np.ndarray, phase: float | None = None) -> np.ndarray:
+        phase = self.phase(obs.t_s) if phase is None else phase
+        return spec.policy_frame(obs.command[None], np.array([phase]), (obs.q - NOMINAL_LEG_Q)[None],
+                                 obs.qd[None], obs.base_gyro[None], np.asarray(last_action)[None],
+                                 euler_xyz(obs.base_quat_wxyz)[None, :2])[0]
+
+    def push(self, obs: Observation, last_action: np.ndarray, phase: float | None = None) -> np.ndarray:
+        """Add this tick's frame (the first fills the history) and return the stacked (frames * 40,)
+        float32. ``phase``: the gait clock's phase (default: from the time since reset)."""
+        f = np.clip(self.frame(obs, last_action, phase), -self.clip, self.clip).astype(np.float32)
+        if self.stack is None:
+            self.stack = np.tile(f, (self.frames, 1))
+        else:
+            self.stack = np.roll(self.stack, -1, axis=0)
+            self.stack[-1] = f
+        return self.stack.reshape(-1).copy()
+
+
 class PolicyController:
     """Runs one or more checkpoints of a method; see the module docstring."""
 
@@ -92,7 +127,6 @@ class PolicyController:
                     f"checkpoint {path} was saved with training wheels still on (assist {cfg['assist_scale']:g}, "
                     f"reference {cfg['reference_scale']:g}); pass allow_assisted=True to run it anyway")
         self.policy, self.cfg, self.path = self.candidates[0]
-        self._history = None
 
     def _select(self, vx: float) -> None:
         def distance(c):
@@ -103,31 +137,17 @@ class PolicyController:
 
     def reset(self, obs: Observation) -> None:
         self._select(float(obs.command[0]))
-        self.frames = self.cfg["env"]["obs_frames"]
-        self.episode_dt = self.cfg["env"]["policy_dt_s"]
+        env = self.cfg["env"]
+        self.history = ObservationHistory(env["obs_frames"], env["obs_clip"], gait_cycle_s(self.cfg), obs.t_s)
         self.action = np.zeros(spec.ACTIONS)
-        self._history = None
-        self.t0 = obs.t_s
-
-    def frame(self, obs: Observation) -> np.ndarray:
-        phase = ((obs.t_s - self.t0) / spec.GAIT_CYCLE_S) % 1.0
-        return spec.policy_frame(obs.command[None], np.array([phase]), (obs.q - NOMINAL_LEG_Q)[None], obs.qd[None],
-                                 obs.base_gyro[None], self.action[None], euler_xyz(obs.base_quat_wxyz)[None, :2])[0]
 
     def act(self, obs: Observation) -> np.ndarray:
-        clip = self.cfg["env"]["obs_clip"]
-        f = np.clip(self.frame(obs), -clip, clip).astype(np.float32)
-        if self._history is None:
-            self._history = np.tile(f, (self.frames, 1))
-        else:
-            self._history = np.roll(self._history, -1, axis=0)
-            self._history[-1] = f
+        stacked = self.history.push(obs, self.action)
         with torch.no_grad():
-            action = self.policy.action_mean(torch.from_numpy(self._history.reshape(1, -1)))[0].numpy().astype(float)
+            action = self.policy.action_mean(torch.from_numpy(stacked[None]))[0].numpy().astype(float)
         env = self.cfg["env"]
         self.action = np.clip(action, -env["action_clip"], env["action_clip"])
-        phase = ((obs.t_s - self.t0) / spec.GAIT_CYCLE_S) % 1.0
-        return spec.joint_targets(self.action[None], np.array([phase]), self.cfg["reference_scale"],
+        return spec.joint_targets(self.action[None], np.array([self.history.phase(obs.t_s)]), self.cfg["reference_scale"],
                                   tuple(env["stepping_amplitude"]), env.get("residual_margin_rad", math.inf))[0]
 
     def fingerprint(self) -> list[str]:
@@ -149,9 +169,9 @@ def factory(name: str):
     def make(checkpoint: str | None = None, allow_assisted: bool = False) -> PolicyController:
         paths = [Path(checkpoint)] if checkpoint else checkpoints_for(name)
         if not paths:
-            raise CheckpointError(
-                f"no checkpoint for controller {name!r} under {CHECKPOINT_DIR / name}; train one with "
-                f"python -m controllers.eco_policy.train --algo {name if name in ('ppo', 'eco') else 'eco'} ...")
+            how = ("python -m controllers.eco_policy.imitate --teacher mpc ..." if name == "student" else
+                   f"python -m controllers.eco_policy.train --algo {name if name in ('ppo', 'eco') else 'eco'} ...")
+            raise CheckpointError(f"no checkpoint for controller {name!r} under {CHECKPOINT_DIR / name}; make one with {how}")
         return PolicyController(name, checkpoints=paths, allow_assisted=allow_assisted)
 
     return make
@@ -187,7 +207,7 @@ def export(checkpoint: str | Path, out_dir: str | Path) -> dict[str, Path]:
     paths["spec"].write_text(json.dumps({
         "input": {"name": "obs", "frames": cfg["env"]["obs_frames"], "frame_size": spec.OBS_FRAME,
                   "order": "oldest frame first", "layout": spec.__doc__.split("\n\n")[1].replace("\n", " "),
-                  "scales": spec.OBS_SCALES, "gait_cycle_s": spec.GAIT_CYCLE_S, "clip": cfg["env"]["obs_clip"]},
+                  "scales": spec.OBS_SCALES, "gait_cycle_s": gait_cycle_s(cfg), "clip": cfg["env"]["obs_clip"]},
         "output": {"name": "q_des", "joints": list(LEG_JOINTS), "unit": "rad",
                    "formula": "q_nominal + 0.25 * clip(action)", "q_nominal": NOMINAL_LEG_Q.tolist()},
         "pd": {"kp": KP_LEG.tolist(), "kd": KD_LEG.tolist(), "torque_limit_nm": TORQUE_LIMIT_NM, "rate_hz": 1000},

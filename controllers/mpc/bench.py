@@ -1,12 +1,15 @@
 """Compute time of the model-based stack per 1 kHz control tick and its real-time factor.
 
-    python -m controllers.mpc.bench [--seconds 3] [--solvers osqp,proxqp]
+    python -m controllers.mpc.bench [--controller mpc] [--seconds 3] [--solvers osqp,proxqp]
+    python -m controllers.mpc.bench --controller centroidal_mpc [--solvers osqp,proxqp]
 
-Runs ``mpc`` walking at 0.1 m/s through the harness; the footstep MPC runs every 20 ms
-and the whole-body QP every 2 ms, so the per-1-kHz-tick cost is their total compute time
-divided by the number of physics ticks. The last line is the real-time factor
-(simulated seconds per wall-clock second of controller + physics) of each solver, all
-measured in this one run (timings on a shared machine vary from run to run).
+Runs the controller walking at 0.1 m/s through the harness; the footstep (and centroidal) MPC
+runs every 20 ms and the whole-body QP every 2 ms, so the per-1-kHz-tick cost is their total
+compute time divided by the number of physics ticks. ``--solvers``: the whole-body QP's
+solvers for ``mpc``; the centroidal MPC's CasADi plugins for ``centroidal_mpc`` (its
+whole-body QP keeps OSQP). The last line is the real-time factor (simulated seconds per
+wall-clock second of controller + physics, one core) of each solver, all measured in this one
+run (timings on a shared machine vary from run to run).
 """
 
 from __future__ import annotations
@@ -17,27 +20,32 @@ import warnings
 
 import numpy as np
 
-from controllers.mpc.controller import MpcController
+from controllers.mpc.centroidal import CentroidalMpcController
+from controllers.mpc.controller import MpcConfig, MpcController
 from sim.harness import EpisodeConfig, VelocityCommand, run_episode
 
 DEFAULT_SOLVERS = "osqp,proxqp"
+CONTROLLERS = {"mpc": lambda solver, wbc: MpcController(solver=solver),
+               "centroidal_mpc": lambda solver, wbc: CentroidalMpcController(solver=solver, walking=MpcConfig(solver=wbc))}
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(prog="python -m controllers.mpc.bench", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--seconds", type=float, default=3.0)
-    p.add_argument("--solvers", default=DEFAULT_SOLVERS, help="whole-body QP solvers, comma-separated")
+    p.add_argument("--controller", choices=sorted(CONTROLLERS), default="mpc")
+    p.add_argument("--seconds", type=float, default=3.0, help="simulated seconds per solver")
+    p.add_argument("--solvers", default=DEFAULT_SOLVERS,
+                   help="comma-separated: whole-body QP solvers (mpc) or centroidal MPC CasADi plugins (centroidal_mpc)")
+    p.add_argument("--wbc-solver", default=MpcConfig.solver, help="centroidal_mpc: its whole-body QP's solver")
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore")
     factors = {}
     for solver in [x.strip() for x in args.solvers.split(",") if x.strip()]:
-        factors[solver] = bench(solver, args.seconds)
+        factors[solver] = bench(CONTROLLERS[args.controller](solver, args.wbc_solver), solver, args.seconds)
     print("real-time factor: " + ", ".join(f"{name} {rtf:.2f}" for name, rtf in factors.items()))
 
 
-def bench(solver: str, seconds: float) -> float:
-    controller = MpcController(solver=solver)
+def bench(controller, solver: str, seconds: float) -> float:
     ticks = []
     act = controller.act
 
@@ -59,6 +67,10 @@ def bench(solver: str, seconds: float) -> float:
           f"p99 {np.percentile(per_call, 99) * 1e3:.2f} ms")
     print(f"[{solver}] per 1 kHz tick: mean {per_call.mean() / calls_per_tick * 1e3:.3f} ms, "
           f"p99 {np.percentile(per_call, 99) / calls_per_tick * 1e3:.3f} ms")
+    diag = result.diagnostics
+    if "mpc_solves" in diag:
+        print(f"[{solver}] centroidal MPC: {diag['mpc_solves']} solves, mean {diag['mpc_solve_ms_mean']:.2f} ms, "
+              f"p99 {diag['mpc_solve_ms_p99']:.2f} ms, {diag['mpc_failures']} failed")
     return simulated / wall
 
 

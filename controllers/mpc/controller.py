@@ -111,6 +111,8 @@ class WalkingState:
     """The current footstep target (xy) of the swing foot; None until planned."""
     plan_dcm_end: np.ndarray | None = None
     """DCM at the end of the current step in the plan."""
+    footsteps: np.ndarray | None = None
+    """(N, 2) the planned next footsteps (world xy); footsteps[0] is ``target``."""
     swing_start: list = field(default_factory=list)
     """Toe and heel positions of the swing foot at lift-off."""
     swing_start_yaw_rad: float = 0.0
@@ -144,6 +146,8 @@ class MpcController:
         self.arm_ctrl[self.index.arm_act] = NOMINAL_ARM_Q
         self.trace: list[dict] | None = None
         """Set to a list to record, per control tick, the planner's and the WBC's internals."""
+        self.last_solution = None
+        """The whole-body QP's solution of the last tick (torques, accelerations, forces)."""
 
     # ------------------------------------------------------------------ state
     def reset(self, obs: Observation) -> None:
@@ -173,66 +177,21 @@ class MpcController:
         if t >= cfg.stand_before_s:
             limit = np.array([cfg.max_accel_mps2, cfg.max_accel_mps2, cfg.max_yaw_accel_radps2]) * self.control_period_s
             self.state.command += np.clip(np.asarray(obs.command, float) - self.state.command, -limit, limit)
-        w = omega(self.step_cfg.z0_m)
-        com, com_vel = qp.com, qp.com_vel
-        xi = com[:2] + com_vel[:2] / w
-        stance_pts = np.ones(4, dtype=bool)
-        tasks = []
-        cop = None
-        if t < cfg.stand_before_s:
-            # shift the weight towards the first stance foot: the DCM must start on the
-            # inner side of it by the steady lateral offset before the other foot lifts
-            centre = 0.5 * (self.foot_center(RIGHT) + self.foot_center(LEFT))[:2]
-            first = self.foot_center(self.state.stance)[:2]
-            b_lat = self.step_cfg.nominal_width_m / (math.exp(w * self.step_cfg.step_time_s) + 1.0)
-            shift = min(1.0, t / (0.7 * cfg.stand_before_s))
-            goal = first + (centre - first) * (b_lat / max(np.linalg.norm(centre - first), 1e-6))
-            cop = centre + (goal - centre) * (3 * shift**2 - 2 * shift**3)
-        else:
-            if self.state.step_start_s is None:
-                self._start_step(t)
-            swing = 1 - self.state.stance
-            elapsed = t - self.state.step_start_s
-            T = self.state.step_duration_s
-            touching = self.contact[list(self.foot_points(swing))].any()
-            if (touching and elapsed > 0.5 * T) or elapsed > cfg.max_step_time_s:
-                if elapsed < T:
-                    self.state.stats["early_touchdowns"] += 1
-                elif elapsed > T + 0.02:
-                    self.state.stats["late_touchdowns"] += 1
-                self.state.stance = swing
-                self._start_step(t)
-                swing, elapsed = 1 - self.state.stance, 0.0
-            if self.state.ticks % self.plan_every == 0 or self.state.target is None:
-                self._plan(xi, elapsed, self.state.command)
-                T = self.state.step_duration_s
-            for k in self.foot_points(swing):
-                stance_pts[k] = False
-            tasks += self._swing_tasks(swing, elapsed, T)
-            # DCM feedback on the CoP: xi_ref is where the DCM must be for the planned step
-            xi_ref = self.state.plan_dcm_end - (self.state.plan_dcm_end - self.foot_center(self.state.stance)[:2]) * (
-                1.0 - math.exp(-w * max(T - elapsed, 0.0)))
-            cop = self.foot_center(self.state.stance)[:2] + cfg.dcm_gain * (xi - xi_ref)
-            cop = self._clamp_to_foot(cop, self.state.stance)
-        com_acc = np.zeros(3)
-        com_acc[:2] = w * w * (com[:2] - cop)
-        if t < cfg.stand_before_s:
-            com_acc[:2] = cfg.stand_com_kp * (cop - com[:2]) - cfg.stand_com_kd * com_vel[:2]
-        com_acc[2] = cfg.com_height_kp * (self.state.z_com_m - com[2]) - cfg.com_height_kd * com_vel[2]
-        tasks.append(qp.com_task(com_acc, cfg.com_weight))
+        stance_pts, tasks, elapsed = self._gait(t)
+        tasks += self._balance_tasks(t, elapsed, stance_pts)
         yaw_rate = float(self.state.command[2])
         self.state.yaw_des_rad += yaw_rate * self.control_period_s
         tasks.append(qp.upright_task(cfg.base_kp, cfg.base_kd, cfg.base_weight, self.state.yaw_des_rad, yaw_rate))
         posture = cfg.posture_kp * (NOMINAL_LEG_Q - obs.q) - cfg.posture_kd * obs.qd
         tasks.append(qp.posture_task(self.leg_v, posture, cfg.posture_weight))
         tau_ext = arm_servo_torque(self.mj, self.index, self.qpos, self.qvel, self.arm_ctrl)
-        sol = qp.solve(qp.build(tasks, stance_pts, tau_ext), tau_ext)
+        sol = self.last_solution = qp.solve(qp.build(tasks, stance_pts, tau_ext), tau_ext)
         if self.trace is not None:
-            self.trace.append(dict(t=t, stance=self.state.stance, xi=xi.copy(), cop=None if cop is None else cop.copy(),
-                                   com=com.copy(), com_vel=com_vel.copy(), target=None if self.state.target is None else self.state.target.copy(),
+            self.trace.append(dict(t=t, stance=self.state.stance, **self._trace_balance(), com=qp.com.copy(),
+                                   com_vel=qp.com_vel.copy(), target=None if self.state.target is None else self.state.target.copy(),
                                    points=qp.p_points.copy(), contact=self.contact.copy(), ok=sol.ok,
-                                   com_acc_des=com_acc.copy(), com_acc=qp.J_com @ sol.qdd + qp.com_drift,
-                                   forces=sol.forces.copy(), tau=sol.tau[self.leg_v - 6].copy()))
+                                   com_acc=qp.J_com @ sol.qdd + qp.com_drift, forces=sol.forces.copy(),
+                                   tau=sol.tau[self.leg_v - 6].copy()))
         self.state.ticks += 1
         self.state.stats["solves"] += 1
         self.state.stats["solve_time_s"].append(sol.solve_time_s)
@@ -243,6 +202,71 @@ class MpcController:
             return pd_hold_torque(obs.q, obs.qd)
         self.state.last_tau, self.state.last_tau_t_s = np.clip(sol.tau[self.leg_v - 6], -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM), obs.t_s
         return self.state.last_tau
+
+    def _gait(self, t: float) -> tuple[np.ndarray, list, float | None]:
+        """The step state machine at controller time ``t``: (stance points (4,) bool, swing-foot
+        tasks, time into the current step or None while standing before the first)."""
+        if t < self.cfg.stand_before_s:
+            return np.ones(4, dtype=bool), [], None
+        qp, cfg = self.qp, self.cfg
+        if self.state.step_start_s is None:
+            self._start_step(t)
+        swing = 1 - self.state.stance
+        elapsed = t - self.state.step_start_s
+        T = self.state.step_duration_s
+        touching = self.contact[list(self.foot_points(swing))].any()
+        if (touching and elapsed > 0.5 * T) or elapsed > cfg.max_step_time_s:
+            if elapsed < T:
+                self.state.stats["early_touchdowns"] += 1
+            elif elapsed > T + 0.02:
+                self.state.stats["late_touchdowns"] += 1
+            self.state.stance = swing
+            self._start_step(t)
+            swing, elapsed = 1 - self.state.stance, 0.0
+        if self.state.ticks % self.plan_every == 0 or self.state.target is None:
+            w = omega(self.step_cfg.z0_m)
+            self._plan(qp.com[:2] + qp.com_vel[:2] / w, elapsed, self.state.command)
+        stance_pts = np.ones(4, dtype=bool)
+        for k in self.foot_points(swing):
+            stance_pts[k] = False
+        return stance_pts, self._swing_tasks(swing, elapsed, self.state.step_duration_s), elapsed
+
+    def _balance_tasks(self, t: float, elapsed: float | None, stance_pts: np.ndarray) -> list:
+        """CoM task of the DCM walker: while standing, a weight shift towards the first stance
+        foot; while walking, the LIPM acceleration about a centre of pressure placed by DCM
+        feedback on the stance foot (a line foot: on its toe-heel segment)."""
+        qp, cfg = self.qp, self.cfg
+        w = omega(self.step_cfg.z0_m)
+        com, com_vel = qp.com, qp.com_vel
+        xi = com[:2] + com_vel[:2] / w
+        com_acc = np.zeros(3)
+        if elapsed is None:
+            cop = self._weight_shift_goal(t)
+            com_acc[:2] = cfg.stand_com_kp * (cop - com[:2]) - cfg.stand_com_kd * com_vel[:2]
+        else:
+            # DCM feedback on the CoP: xi_ref is where the DCM must be for the planned step
+            T, stance_center = self.state.step_duration_s, self.foot_center(self.state.stance)[:2]
+            xi_ref = self.state.plan_dcm_end - (self.state.plan_dcm_end - stance_center) * (
+                1.0 - math.exp(-w * max(T - elapsed, 0.0)))
+            cop = self._clamp_to_foot(stance_center + cfg.dcm_gain * (xi - xi_ref), self.state.stance)
+            com_acc[:2] = w * w * (com[:2] - cop)
+        com_acc[2] = cfg.com_height_kp * (self.state.z_com_m - com[2]) - cfg.com_height_kd * com_vel[2]
+        self._balance_trace = dict(xi=xi.copy(), cop=cop.copy(), com_acc_des=com_acc.copy())
+        return [qp.com_task(com_acc, cfg.com_weight)]
+
+    def _trace_balance(self) -> dict:
+        return self._balance_trace
+
+    def _weight_shift_goal(self, t: float) -> np.ndarray:
+        """Before the first step, the weight moves towards the first stance foot: the DCM must
+        start on the inner side of it by the steady lateral offset before the other foot lifts."""
+        w = omega(self.step_cfg.z0_m)
+        centre = 0.5 * (self.foot_center(RIGHT) + self.foot_center(LEFT))[:2]
+        first = self.foot_center(self.state.stance)[:2]
+        b_lat = self.step_cfg.nominal_width_m / (math.exp(w * self.step_cfg.step_time_s) + 1.0)
+        shift = min(1.0, t / (0.7 * self.cfg.stand_before_s))
+        goal = first + (centre - first) * (b_lat / max(np.linalg.norm(centre - first), 1e-6))
+        return centre + (goal - centre) * (3 * shift**2 - 2 * shift**3)
 
     def _start_step(self, t: float) -> None:
         swing = 1 - self.state.stance
@@ -290,6 +314,7 @@ class MpcController:
             self.state.stats["shortened_steps"] += int(self.state.step_duration_s == self.step_cfg.step_time_s)
         self.state.step_duration_s = best_duration
         self.state.target = best.footsteps[0]
+        self.state.footsteps = best.footsteps
         self.state.plan_dcm_end = best.dcm_end[0]
 
     def _clamp_to_foot(self, cop: np.ndarray, foot: int) -> np.ndarray:

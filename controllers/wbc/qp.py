@@ -12,8 +12,8 @@ Leg torques follow from the joint rows of the dynamics, so they satisfy them exa
     friction pyramids |f_x|, |f_y| <= mu f_z, 0 <= f_z <= f_max; swing points f = 0.
 
 Tasks (weighted least squares, ``Task`` = (name, A, b, weight) meaning ||A x - b||^2):
-CoM acceleration, base angular acceleration, swing-foot point accelerations, joint posture,
-and a small force regularization. Velocities follow Pinocchio (base linear velocity in the
+CoM acceleration, base angular acceleration, centroidal angular momentum rate, contact forces,
+swing-foot point accelerations, joint posture, and a small force regularization. Velocities follow Pinocchio (base linear velocity in the
 base frame); joint-space quantities are the same as MuJoCo's.
 """
 
@@ -121,6 +121,21 @@ class WholeBodyQP:
         A = np.zeros((3, self.nx))
         A[:, : self.nv] = self.J_points[k]
         return Task(f"{name}_{k}", A, acc_des - self.Jdot_v_points[k], weight)
+
+    def momentum_task(self, ldot_des: np.ndarray, weight: float) -> Task:
+        """Rate of the centroidal angular momentum (about the CoM, world axes): A_g,ang qdd + dA_g,ang v."""
+        m, d = self.model, self.data
+        pin.computeCentroidalMapTimeVariation(m, d, self.q, self.v)
+        A = np.zeros((3, self.nx))
+        A[:, : self.nv] = d.Ag[3:6]
+        return Task("momentum", A, ldot_des - d.dAg[3:6] @ self.v, weight)
+
+    def force_task(self, forces_des: np.ndarray, points: np.ndarray, weight: float) -> Task:
+        """Contact forces (4, 3) world frame at the points flagged in ``points`` (4,) bool."""
+        rows = [3 * k + i for k in np.flatnonzero(points) for i in range(3)]
+        A = np.zeros((len(rows), self.nx))
+        A[np.arange(len(rows)), self.nv + np.asarray(rows, dtype=int)] = 1.0
+        return Task("force", A, np.asarray(forces_des).reshape(-1)[rows], weight)
 
     def posture_task(self, joint_dofs: np.ndarray, qdd_des: np.ndarray, weight: float) -> Task:
         A = np.zeros((len(joint_dofs), self.nx))

@@ -98,12 +98,15 @@ def _shown(value) -> str:
     return "none" if value is None else str(value)
 
 
-def add_config_flags(parser: argparse.ArgumentParser, config, skip: tuple = ()) -> None:
+TRAINING_FLAGS_HELP = ("every field of the training configuration (the defaults are the recipe's; the flags above "
+                       "set several of them at once and are applied first; randomization, perturbations and noise "
+                       "apply with --robust)")
+
+
+def add_config_flags(parser: argparse.ArgumentParser, config, skip: tuple = (), title: str = "configuration fields",
+                     description: str = TRAINING_FLAGS_HELP) -> None:
     """One flag per leaf field of ``config`` (a dataclass instance), in an argument group."""
-    group = parser.add_argument_group(
-        "configuration fields", "every field of the training configuration (the defaults are the recipe's; "
-        "the flags above set several of them at once and are applied first; randomization, perturbations and "
-        "noise apply with --robust)")
+    group = parser.add_argument_group(title, description)
     for name, default, doc in leaf_fields(config):
         if name in skip or isinstance(default, dict) or (isinstance(default, tuple) and default
                                                         and not all(isinstance(v, (int, float)) for v in default)):

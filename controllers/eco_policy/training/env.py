@@ -64,6 +64,9 @@ class EnvConfig:
     """(name, scale) pairs added to / replacing the reward set's scales (e.g. ("energy", -0.01))."""
     obs_frames: int = 15
     """Stacked policy observation frames (the paper's 15)."""
+    gait_cycle_s: float = spec.GAIT_CYCLE_S
+    """Period of the gait clock in the observation (s); stored with every checkpoint and read
+    by the deployed controller."""
     critic_frames: int = 3
     """Stacked frames of the critic's privileged observation."""
     action_clip: float = 18.0
@@ -258,7 +261,7 @@ class BruceVecEnv:
 
     # ------------------------------------------------------------------ stepping
     def phase(self) -> np.ndarray:
-        return (self.episode_step * self.cfg.policy_dt_s / spec.GAIT_CYCLE_S) % 1.0
+        return (self.episode_step * self.cfg.policy_dt_s / self.cfg.gait_cycle_s) % 1.0
 
     def joint_targets(self, actions: np.ndarray) -> np.ndarray:
         """q_des = nominal + s * stepping reference(phase) + bounded 0.25 * action (spec.joint_targets)."""
