@@ -51,10 +51,18 @@ def test_the_plan_satisfies_its_discretized_dynamics_and_friction_cones(walked_p
     assert abs(np.mean([p.forces[..., 2].sum(-1).mean() for p in plans]) / weight - 1.0) < 0.1
 
 
-def test_a_standing_robot_with_zero_command_keeps_its_com_over_the_support():
-    controller = CentroidalMpcController(walking=MpcConfig(stand_before_s=10.0))  # never starts stepping
-    result = run_episode(controller, EpisodeConfig(duration_s=2.0, command=VelocityCommand.constant(0.0)))
+@pytest.mark.parametrize("stepping", [False, True], ids=["standing", "stepping in place"])
+def test_with_zero_command_the_com_stays_over_the_support(stepping):
+    """Standing (the MPC holds the weight shift, no step) and stepping in place: the CoM stays
+    inside the convex hull of the four foot points and the robot does not wander off (stepping in
+    place drifted 6 cm in 4 s at the tuned gains)."""
+    if stepping:
+        controller = CentroidalMpcController()
+    else:
+        controller = CentroidalMpcController(mpc_while_standing=True, walking=MpcConfig(stand_before_s=10.0))
+    result = run_episode(controller, EpisodeConfig(duration_s=4.0 if stepping else 2.0, command=VelocityCommand.constant(0.0)))
     assert not result.fell and not result.failed
+    assert np.abs(result.record.base_pos[-1, :2] - result.record.base_pos[0, :2]).max() < 0.1
     sim = Simulation()
     model, data = sim.model, sim.data
     foot_sites = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in FOOT_POINTS]

@@ -69,6 +69,8 @@ def test_a_tiny_imitation_run_gives_a_checkpoint_that_runs_as_a_controller_and_r
     assert [p.stat().st_mtime_ns for p in episodes] == mtimes
     with pytest.raises(I.SettingsError, match="other settings"):
         I.run(tiny_config(epochs=3), tmp_path, workers=1, log=lambda *_: None)
+    longer = I.run(tiny_config(rounds=3), tmp_path, workers=1, log=lambda *_: None)  # continues with a third round
+    assert [r["round"] for r in longer["rounds"]] == [0, 1, 2] and [p.stat().st_mtime_ns for p in episodes] == mtimes
     packaged = I.package(tmp_path, "t0", "python -m controllers.eco_policy.imitate ...", root=tmp_path / "checkpoints")
     assert {p.name for p in packaged.iterdir()} == {"checkpoint.pt", "config.json", "rounds.json", "README.md"}
     assert PolicyController(checkpoint=packaged / "checkpoint.pt").candidates

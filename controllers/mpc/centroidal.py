@@ -19,8 +19,9 @@ orientation error (rotation vector, world frame, against upright at the commande
 driven by L through the locked composite inertia I_c of the current posture (Pinocchio's ccrba,
 a single-rigid-body approximation of the orientation only; L itself is the whole body's,
 from Pinocchio's centroidal map). Costs: velocity tracking (heading frame x, y; vertical),
-CoM height, base orientation, angular momentum, force magnitude; before the first step the CoM
-is also pulled towards ``mpc``'s weight-shift goal.
+CoM height, base orientation, angular momentum, force magnitude. Before the first step the
+weight shift onto the first stance foot is ``mpc``'s CoM PD (``mpc_while_standing``: the MPC
+follows the same path, which held a standing robot but lost more first steps).
 
 The QP is built once with CasADi symbols (decision variables: states at knots 0..N, forces
 at knots 0..N-1; parameters: the measured state, the contact schedule, positions and the
@@ -71,7 +72,9 @@ class CentroidalConfig:
     max_normal_force_n: float = 150.0
     """Upper bound of each contact point's normal force (N)."""
     velocity_weight: tuple = (50.0, 5.0, 50.0)
-    """Weights on the CoM velocity error: forward, lateral (heading frame), vertical (per knot)."""
+    """Weights on the CoM velocity error: forward, lateral (heading frame), vertical (per knot).
+    At these one run in 30 ran away in speed and fell (0.15 m/s, seed 8, at 7.3 s); at
+    (200, 20, 50) that run walked but the first 0.2 m/s run fell."""
     height_weight: float = 500.0
     """Weight on the CoM height error (per knot)."""
     momentum_weight: float = 20.0
@@ -82,11 +85,16 @@ class CentroidalConfig:
     """Weight on the squared contact forces (per knot)."""
     terminal_factor: float = 5.0
     """The last knot's state weights are this many times larger."""
-    stand_position_weight: float = 500.0
-    """Before the first step: weight pulling the CoM (xy) to the weight-shift goal."""
-    com_kp: float = 40.0
-    """Whole-body QP: CoM stiffness (1/s^2) around the planned CoM trajectory."""
-    com_kd: float = 8.0
+    mpc_while_standing: bool = False
+    """Before the first step, the MPC (True) or ``mpc``'s CoM PD (False) shifts the weight onto
+    the first stance foot. With the MPC, 4 of 4 seeds with 0.02 rad initial joint noise fell in
+    their first steps at 0.1 m/s (weight 500) and 1 of 4 at weight 5000; with the PD none."""
+    stand_position_weight: float = 5000.0
+    """MPC while standing: weight pulling the CoM (xy) along the weight-shift path."""
+    com_kp: float = 200.0
+    """Whole-body QP: CoM stiffness (1/s^2) around the planned CoM trajectory (at 40 / 8, 7 of
+    15 runs of 20 s fell, mostly after the speed ran away between two solves)."""
+    com_kd: float = 30.0
     """Whole-body QP: CoM damping (1/s) around the planned CoM velocity."""
     momentum_kd: float = 10.0
     """Whole-body QP: feedback (1/s) of the angular momentum on the plan's."""
@@ -145,8 +153,8 @@ class CentroidalQP:
         Iinv = ca.SX.sym("Iinv", 3, 3)
         heading = ca.SX.sym("heading", 2)  # cos, sin of the commanded yaw
         stand = ca.SX.sym("stand")  # weight of the weight-shift pull (0 while walking)
-        goal = ca.SX.sym("goal", 2)
-        params = [x0, ca.vec(cbar), ca.vec(P), ca.vec(vref), zref, omega_des, ca.vec(Iinv), heading, stand, goal]
+        goal = ca.SX.sym("goal", 2, N + 1)  # weight-shift CoM path at the knots (standing)
+        params = [x0, ca.vec(cbar), ca.vec(P), ca.vec(vref), zref, omega_des, ca.vec(Iinv), heading, stand, ca.vec(goal)]
         g = ca.DM([0.0, 0.0, -GRAVITY])
 
         eq = [X[:, 0] - x0]
@@ -174,7 +182,7 @@ class CentroidalQP:
             lat = -heading[1] * err[0] + heading[0] * err[1]
             J += scale * (wv[0] * fwd**2 + wv[1] * lat**2 + wv[2] * err[2]**2 + cfg.height_weight * (c[2] - zref)**2
                           + cfg.momentum_weight * ca.sumsqr(L) + cfg.orientation_weight * ca.sumsqr(th)
-                          + stand * ca.sumsqr(c[0:2] - goal))
+                          + stand * ca.sumsqr(c[0:2] - goal[:, k]))
         J += cfg.force_weight * ca.sumsqr(F)
 
         w = ca.vertcat(ca.vec(X), ca.vec(F))
@@ -200,7 +208,7 @@ class CentroidalQP:
         cfg, N = self.cfg, self.cfg.knots
         p = np.concatenate([x0, cbar.T.ravel(order="F"), points.reshape(N, -1).T.ravel(order="F"),
                             vref.T.ravel(order="F"), [zref], omega_des, inertia_inv.ravel(order="F"),
-                            [np.cos(heading_rad), np.sin(heading_rad)], [stand_weight], goal])
+                            [np.cos(heading_rad), np.sin(heading_rad)], [stand_weight], goal.T.ravel(order="F")])
         start = time.perf_counter()
         H, g, A, c0 = self.qp_data(p)
         c0 = np.asarray(c0).ravel()
@@ -317,7 +325,9 @@ class CentroidalMpcController(MpcController):
             cbar = qp.com[None] + np.outer(knot_times[:N], qp.com_vel)
         contact, points = self._schedule(elapsed)
         standing = elapsed is None
-        goal = self._weight_shift_goal(t) if standing else qp.com[:2]
+        goal = np.array([self._weight_shift_goal(t + tk) for tk in knot_times]) if standing else np.zeros((N + 1, 2))
+        if standing:  # follow the weight-shift path: its velocity is the reference
+            vref[:, :2] = np.gradient(goal, dt, axis=0)
         states, forces, status, solve_s = self.centroidal.solve(
             x0, cbar, points, contact, vref, st.z_com_m, np.array([0.0, 0.0, yaw_rate]), inertia_inv, yaw,
             cfg.stand_position_weight if standing else 0.0, goal)
@@ -343,6 +353,8 @@ class CentroidalMpcController(MpcController):
     # ---------------------------------------------------------------- the whole-body QP's tasks
     def _balance_tasks(self, t: float, elapsed: float | None, stance_pts: np.ndarray) -> list:
         st, cfg, qp = self.state, self.ccfg, self.qp
+        if elapsed is None and not cfg.mpc_while_standing:
+            return super()._balance_tasks(t, elapsed, stance_pts)
         step_key = st.step_start_s
         if self.plan is None or st.ticks % self.plan_every == 0 or step_key != self._solved_step:
             self._solve(t, elapsed)

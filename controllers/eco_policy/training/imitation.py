@@ -83,7 +83,7 @@ class TeacherConfig:
     and the teacher stands for one period before its first step."""
     action_clip: float = 18.0
     """Labels are clipped to the policy's action range (EnvConfig.action_clip)."""
-    follow_heading: bool = False
+    follow_heading: bool = True
     """The teacher's heading reference follows the measured yaw (it damps the yaw rate only): the
     student observes its yaw rate but not its yaw, so an absolute heading it cannot see is not
     in its labels."""
@@ -224,7 +224,7 @@ class ImitationConfig:
 
     speeds_mps: tuple = (0.1, 0.15, 0.2)
     """Commanded forward speeds of the data episodes (m/s)."""
-    rounds: int = 6
+    rounds: int = 12
     """DAgger rounds (round 0: the teacher drives)."""
     episodes_per_speed: int = 10
     """Data episodes per speed per round (randomized physics, noise, pushes)."""
@@ -236,15 +236,18 @@ class ImitationConfig:
     early students fell, in their first steps) into the data for the same simulated time."""
     eval_episode_s: float = 10.0
     """Length of each student-alone episode (s)."""
-    beta_decay: float = 0.5
+    beta_decay: float = 0.8
     """beta_r = beta_decay^r: the probability that the teacher's action is applied in round r."""
     seed: int = 0
     """Seed of the episodes' randomization and of the student's fit."""
     teacher: TeacherConfig = field(default_factory=TeacherConfig)
     init_joint_noise_rad: float = 0.05
     """Uniform +- noise on the initial leg joint angles (rad)."""
-    sensor_noise_scale: float = 1.0
-    """Observation noise as a multiple of the paper's table (the teacher's base state is privileged)."""
+    sensor_noise_scale: float = 0.0
+    """Observation noise as a multiple of the paper's table (1: the paper's; the teacher's base
+    state is privileged, its labels use the true joint state). Off by default: the student
+    regresses on what it sees, and with noisy inputs its feedback gains come out attenuated;
+    runs with 1 and with 0 fell alike (students alone 1-5 s after 4-6 rounds)."""
     pushes_per_episode: int = 2
     """Horizontal pushes at random times after the first step, random direction."""
     push_force_n: float = 10.0
@@ -257,15 +260,17 @@ class ImitationConfig:
     """Mass added to the base, uniform in [0, this] per episode (kg)."""
     motor_strength_range: tuple = (0.9, 1.1)
     """Factor on the actuators' force, uniform per episode."""
-    epochs: int = 30
+    epochs: int = 10
     """Passes over the aggregated data per round's fit (the student starts from the last round's)."""
     batch_size: int = 1024
     """Minibatch of the fit."""
     learning_rate: float = 1e-3
     """Adam learning rate of the fit."""
-    mirror_augment: bool = True
+    mirror_augment: bool = False
     """Fit on every sample and its mirror image (legs swapped, lateral signs flipped, clock
-    shifted by half a cycle: the maps of the ECO mirror constraint), so the student is symmetric."""
+    shifted by half a cycle: the maps of the ECO mirror constraint), so the student is symmetric.
+    Off by default: in one run the mirrored fit's students fell sooner (1.1-2.0 s alone after
+    3 rounds, against 1.2 s to no fall in 10 s without)."""
     actor_hidden: tuple = (512, 256, 128)
     """Hidden layers of the student (the trainers' actor)."""
     warmup_s: float = 2.0
@@ -273,6 +278,10 @@ class ImitationConfig:
     drop_before_fall_s: float = 0.3
     """Steps this close before a fall are left out of the data: the teacher cannot recover
     them either, and their labels (often at the action clip) only add noise to the fit."""
+
+
+FIT_ONLY_FIELDS = ("rounds", "epochs", "batch_size", "learning_rate", "mirror_augment")
+"""ImitationConfig fields that do not change an episode given its student."""
 
 
 @dataclass(frozen=True)
@@ -290,8 +299,12 @@ class EpisodeJob:
 
     @property
     def key(self) -> str:
+        """Digest of what changes the episode: the student enters by its file digest, so the fit's
+        settings and the round count stay out (a longer run reuses the episodes it has)."""
         payload = dataclasses.asdict(self)
         payload.pop("student_path")
+        for name in FIT_ONLY_FIELDS:
+            payload["cfg"].pop(name)
         return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def episode_config(self) -> EpisodeConfig:
@@ -469,10 +482,13 @@ def run(cfg: ImitationConfig, out: Path, workers: int = 2, executor: str = "loca
     the rounds. ``out/checkpoint.pt`` is the last round's student."""
     out.mkdir(parents=True, exist_ok=True)
     config_path = out / "config.json"
-    settings = json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=list)
-    if config_path.exists() and json.loads(config_path.read_text()) != json.loads(settings):
-        raise SettingsError(f"{out} holds a run with other settings ({config_path}); choose another --out")
-    _write_text(config_path, json.dumps(json.loads(settings), indent=1))
+    settings = json.loads(json.dumps(dataclasses.asdict(cfg), default=list))
+    if config_path.exists():
+        stored = json.loads(config_path.read_text())
+        if {k: v for k, v in stored.items() if k != "rounds"} != {k: v for k, v in settings.items() if k != "rounds"}:
+            raise SettingsError(f"{out} holds a run with other settings ({config_path}); choose another --out "
+                                "(only --rounds may change: a run continues with more rounds)")
+    _write_text(config_path, json.dumps(settings, indent=1))
     torch.manual_seed(cfg.seed)
     student = new_student(cfg)
     student_path: Path | None = None
@@ -562,15 +578,19 @@ def _write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def package(out: Path, tag: str, command: str, root: Path | None = None) -> Path:
-    """Copy ``out/checkpoint.pt`` with its config, rounds and a model card to
-    ``root``/student/<tag>/ (default root: the committed checkpoints folder)."""
+def package(out: Path, tag: str, command: str, root: Path | None = None, round_index: int | None = None) -> Path:
+    """Copy ``out/checkpoint.pt`` (or the student fit in round ``round_index``) with its config,
+    rounds and a model card to ``root``/student/<tag>/ (default root: the committed checkpoints)."""
     from controllers.registry import CHECKPOINT_DIR
 
-    blob = torch.load(out / "checkpoint.pt", weights_only=False)
+    source = out / "checkpoint.pt" if round_index is None else out / f"round_{round_index}" / "student.pt"
+    blob = torch.load(source, weights_only=False)
+    rounds = blob["imitation"]["rounds"]
+    blob["imitation"] = {"rounds": rounds, "samples": rounds[-1]["samples_total"],
+                         "wall_time_s": sum(r["collect_s"] + r["fit_s"] for r in rounds)}
     dest = Path(root or CHECKPOINT_DIR) / "student" / tag
     dest.mkdir(parents=True, exist_ok=True)
-    shutil.copy2(out / "checkpoint.pt", dest / "checkpoint.pt")
+    save_atomic(blob, dest / "checkpoint.pt")
     _write_text(dest / "config.json", json.dumps(blob["config"]["imitation"], indent=1))
     _write_text(dest / "rounds.json", json.dumps(blob["imitation"]["rounds"], indent=1, default=float))
     rows = "\n".join(f"| {r['round']} | {r['beta']:.3g} | {r['samples_round']} | {r['samples_total']} | "
@@ -607,6 +627,8 @@ def main(argv=None) -> int:
     p.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or Ray")
     p.add_argument("--package", metavar="TAG", default=None,
                    help="copy the student to controllers/eco_policy/checkpoints/student/TAG/ when done")
+    p.add_argument("--package-round", type=int, default=None,
+                   help="with --package: the student fit in this round instead of the last")
     add_config_flags(p, ImitationConfig(), skip=("speeds_mps", "rounds"), title="imitation settings",
                      description="every field of ImitationConfig")
     args = p.parse_args(argv)
@@ -628,5 +650,5 @@ def main(argv=None) -> int:
     print(f"student: {Path(args.out) / 'checkpoint.pt'} ({info['samples']} samples, {info['wall_time_s'] / 60:.1f} min)")
     if args.package:
         command = "python -m controllers.eco_policy.imitate " + " ".join(argv if argv is not None else sys.argv[1:])
-        print(f"packaged: {package(Path(args.out), args.package, command)}")
+        print(f"packaged: {package(Path(args.out), args.package, command, round_index=args.package_round)}")
     return 0
