@@ -34,6 +34,7 @@ import torch
 from controllers.eco_policy import spec
 from controllers.eco_policy.networks import ActorCritic
 from controllers.eco_policy.policy import FORMAT, ObservationHistory, load_checkpoint
+from controllers.eco_policy.training.run_files import save_atomic, write_text_atomic
 from controllers.mpc.controller import LEFT, MpcConfig, MpcController
 from sim.controller import Observation
 from sim.harness import EpisodeConfig, VelocityCommand, run_episode
@@ -462,12 +463,6 @@ def checkpoint_blob(student: ActorCritic, cfg: ImitationConfig, info: dict) -> d
             "policy": student.state_dict(), "assist_scale": 0.0, "reference_scale": 0.0, "imitation": info}
 
 
-def save_atomic(obj, path: Path) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
 def file_digest(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
@@ -487,7 +482,7 @@ def run(cfg: ImitationConfig, out: Path, workers: int = 2, executor: str = "loca
         if {k: v for k, v in stored.items() if k != "rounds"} != {k: v for k, v in settings.items() if k != "rounds"}:
             raise SettingsError(f"{out} holds a run with other settings ({config_path}); choose another --out "
                                 "(only --rounds may change: a run continues with more rounds)")
-    _write_text(config_path, json.dumps(settings, indent=1))
+    write_text_atomic(config_path, json.dumps(settings, indent=1))
     torch.manual_seed(cfg.seed)
     student = new_student(cfg)
     student_path: Path | None = None
@@ -524,14 +519,14 @@ def run(cfg: ImitationConfig, out: Path, workers: int = 2, executor: str = "loca
             fit = fit_student(student, obs, labels, cfg, seed=cfg.seed + r)
             record = round_record(r, beta, summaries, len(labels), fit, t_collect, time.perf_counter() - t_fit)
             save_atomic(checkpoint_blob(student, cfg, {"rounds": rounds + [record]}), student_file)
-            _write_text(round_dir / "round.json", json.dumps(record, indent=1, default=float))
+            write_text_atomic(round_dir / "round.json", json.dumps(record, indent=1, default=float))
         rounds.append(record)
         log(round_line(record))
         student_path = student_file
     info = {"rounds": rounds, "wall_time_s": time.perf_counter() - started,
             "samples": rounds[-1]["samples_total"] if rounds else 0}
     save_atomic(checkpoint_blob(student, cfg, info), out / "checkpoint.pt")
-    _write_text(out / "rounds.json", json.dumps(rounds, indent=1, default=float))
+    write_text_atomic(out / "rounds.json", json.dumps(rounds, indent=1, default=float))
     return info
 
 
@@ -570,13 +565,6 @@ def round_line(record: dict) -> str:
             + (f"; last round's student alone: {text}" if alone else ""))
 
 
-def _write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
 def package(out: Path, tag: str, command: str, root: Path | None = None, round_index: int | None = None) -> Path:
     """Copy ``out/checkpoint.pt`` (or the student fit in round ``round_index``) with its config,
     rounds and a model card to ``root``/student/<tag>/ (default root: the committed checkpoints)."""
@@ -590,13 +578,13 @@ def package(out: Path, tag: str, command: str, root: Path | None = None, round_i
     dest = Path(root or CHECKPOINT_DIR) / "student" / tag
     dest.mkdir(parents=True, exist_ok=True)
     save_atomic(blob, dest / "checkpoint.pt")
-    _write_text(dest / "config.json", json.dumps(blob["config"]["imitation"], indent=1))
-    _write_text(dest / "rounds.json", json.dumps(blob["imitation"]["rounds"], indent=1, default=float))
+    write_text_atomic(dest / "config.json", json.dumps(blob["config"]["imitation"], indent=1))
+    write_text_atomic(dest / "rounds.json", json.dumps(blob["imitation"]["rounds"], indent=1, default=float))
     rows = "\n".join(f"| {r['round']} | {r['beta']:.3g} | {r['samples_round']} | {r['samples_total']} | "
                      f"{r['data']['falls']}/{r['data']['episodes']} | " + (" ".join(
                          f"{v}: {'fell' if f else f'{s:.3f}'}" for v, (f, s, _) in r['student_alone_by_speed'].items()) or "-")
                      + f" | {r['val_loss']:.3f} |" for r in blob["imitation"]["rounds"])
-    _write_text(dest / "README.md", f"""# student {tag}: DAgger from `mpc` (through PD targets)
+    write_text_atomic(dest / "README.md", f"""# student {tag}: DAgger from `mpc` (through PD targets)
 
 Command: `{command}`
 

@@ -18,6 +18,13 @@ def save_atomic(obj, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write text through a temporary file and a rename."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def append_progress(path: Path, record: dict, fields: list[str]) -> None:
     """Append one row; a row with new columns (e.g. a resumed run with another reward set)
     widens the file, keeping every row already written."""
