@@ -40,6 +40,24 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_v
     return advantages, advantages + values
 
 
+def advantage_value_share(rewards: torch.Tensor, bootstrap: torch.Tensor, values: torch.Tensor, dones: torch.Tensor,
+                          last_values: torch.Tensor, gamma: float, lam: float) -> float:
+    """Share of the GAE advantages' variance between robots that the critic's values carry.
+
+    The advantage splits exactly into a reward part (the discounted, lambda-weighted reward sum:
+    GAE with zero values) and a value part (everything the critic adds: its baseline, its
+    bootstraps and the time-outs' ``bootstrap``). Both are centred at each step over the robots
+    (the step-index pattern of a truncated rollout is the same for every action), and this
+    returns var(value part) / (var(reward part) + var(value part)). Near 1, the policy follows
+    the critic's differences between states rather than the rewards it measured."""
+    adv, _ = gae(rewards + bootstrap, values, dones, last_values, gamma, lam)
+    reward_part, _ = gae(rewards, torch.zeros_like(values), dones, torch.zeros_like(last_values), gamma, lam)
+    value_part = adv - reward_part
+    value_var = float(value_part.var(dim=1).mean())
+    reward_var = float(reward_part.var(dim=1).mean())
+    return value_var / max(value_var + reward_var, 1e-12)
+
+
 def monte_carlo_cost_advantages(costs: torch.Tensor, dones: torch.Tensor, gamma: float) -> torch.Tensor:
     """Cost advantages from Monte Carlo cost-to-go over a (T, N) rollout, with the mean over the
     environments at each step as the baseline.

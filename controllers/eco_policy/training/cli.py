@@ -16,6 +16,7 @@ are appended to phases.json.
 from __future__ import annotations
 
 import argparse
+import csv
 import dataclasses
 import json
 import math
@@ -29,15 +30,32 @@ from controllers.eco_policy.policy import CheckpointError
 from controllers.eco_policy.training import curriculum as C
 from controllers.eco_policy.training.algorithms import ALGORITHMS, AlgoConfig
 from controllers.eco_policy.training.config import (
-    DEFAULT_ENERGY_COEF, DEFAULT_SPEED_RANGE, TrainConfig, config_from_dict, energy_schedule_w, energy_threshold_j_for,
-    robust_env, robustness_on,
+    DEFAULT_ENERGY_COEF, DEFAULT_SPEED_RANGE, TrainConfig, WalkerStart, config_from_dict, energy_schedule_w,
+    energy_threshold_j_for, robust_env, robustness_on,
 )
 from controllers.eco_policy.training.config_fields import add_config_flags, given_fields, replace_fields
 from controllers.eco_policy.training.env import EnvConfig
 from controllers.eco_policy.training.trainer import Trainer
 
 
+def rollout_shape(args) -> tuple[int, int]:
+    """(num_envs, steps_per_env): as given, else the walker-start rollout with --init-from, else the recipe's."""
+    start = WalkerStart() if args.init_from else None
+    num_envs = args.num_envs if args.num_envs is not None else (start.num_envs if start else EnvConfig.num_envs)
+    steps = args.steps_per_env if args.steps_per_env is not None else (start.steps_per_env if start else
+                                                                        TrainConfig.steps_per_env)
+    return num_envs, steps
+
+
+def walks(run: Path) -> bool:
+    """The run's last iteration trained without training wheels (curriculum weight 0 or none)."""
+    with open(run / "progress.csv", newline="") as fh:
+        last = list(csv.DictReader(fh))[-1:]
+    return bool(last) and not float(last[0]["curriculum_weight"]) > 0.0  # nan: no curriculum
+
+
 def build_config(args) -> TrainConfig:
+    num_envs, steps_per_env = rollout_shape(args)
     lo, hi = (args.speed, args.speed) if args.speed is not None else (args.speed_range or DEFAULT_SPEED_RANGE)
     threshold_j = args.energy_threshold if args.energy_threshold is not None else energy_threshold_j_for(0.5 * (lo + hi))
     episode_s = given_fields(args).get("env.episode_length_s", EnvConfig.episode_length_s)
@@ -45,22 +63,21 @@ def build_config(args) -> TrainConfig:
     overrides = (("energy", -coef),) if args.algo == "ppo" and coef else ()
     overrides = tuple(dict(overrides, **dict(args.reward_scale or ())).items())
     env = robust_env(EnvConfig(
-        num_envs=args.num_envs, physics_dt_s=args.physics_dt, command_vx_mps=(lo, hi), command_vy_mps=args.vy_range,
+        num_envs=num_envs, physics_dt_s=args.physics_dt, command_vx_mps=(lo, hi), command_vy_mps=args.vy_range,
         command_yaw_radps=args.yaw_rate_range, reward_set=args.reward_set, reward_scales_override=overrides,
         episode_length_s=episode_s, nthread=args.threads, obs_frames=args.obs_frames,
         residual_margin_rad=args.residual_margin,
         assist=C.Assist(args.assist_kp, args.assist_kd, args.assist_velocity_gain),
     ), args.robust)
     init_std = AlgoConfig.init_std if args.init_std is None else args.init_std
-    algo = AlgoConfig(algo=args.algo, energy_limit_w=threshold_j / episode_s, learning_rate=args.learning_rate,
-                      init_std=init_std, lambda_lr=args.lambda_lr, actor_hidden=tuple(args.actor_hidden),
+    algo = AlgoConfig(algo=args.algo, lam=WalkerStart.lam if args.init_from else AlgoConfig.lam, energy_limit_w=threshold_j / episode_s, learning_rate=args.learning_rate, init_std=init_std, lambda_lr=args.lambda_lr, actor_hidden=tuple(args.actor_hidden),
                       critic_hidden=tuple(args.critic_hidden), cost_critic=args.cost_critic)
     start_weight = args.start_weight if args.start_weight is not None else (0.0 if args.init_from else
                                                                            C.Curriculum.start_weight)
     curriculum = dataclasses.replace(C.Curriculum(enabled=not args.no_curriculum, start_weight=start_weight),
                                      **flag_overrides(args, GATE_FLAGS))
     schedule = energy_schedule_w(args.energy_schedule, episode_s)
-    return TrainConfig(env=env, algo=algo, iterations=args.iterations, steps_per_env=args.steps_per_env, seed=args.seed,
+    return TrainConfig(env=env, algo=algo, iterations=args.iterations, steps_per_env=steps_per_env, seed=args.seed,
                        save_every=args.save_every, reference_fade=tuple(args.reference_fade), curriculum=curriculum,
                        init_from=str(Path(args.init_from).resolve()) if args.init_from else "",
                        critic_warmup_iterations=args.critic_warmup, bc_weight=args.bc_weight,
@@ -160,10 +177,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--energy-coef", type=float, default=None,
                    help=f"PPO baseline: energy penalty mu_e (reward -mu_e * W; default {DEFAULT_ENERGY_COEF:g}; "
                         "also at --resume, a recorded phase change)")
-    p.add_argument("--num-envs", type=int, default=EnvConfig.num_envs,
-                   help="parallel environments")
-    p.add_argument("--steps-per-env", type=int, default=TrainConfig.steps_per_env,
-                   help="policy steps per environment per iteration")
+    p.add_argument("--num-envs", type=int, default=None,
+                   help=f"parallel environments (default {EnvConfig.num_envs}; {WalkerStart.num_envs} with --init-from)")
+    p.add_argument("--steps-per-env", type=int, default=None,
+                   help=f"policy steps per environment per iteration (default {TrainConfig.steps_per_env}; "
+                        f"{WalkerStart.steps_per_env} with --init-from)")
     p.add_argument("--iterations", type=int, default=TrainConfig.iterations, help="total iterations (also when resuming)")
     p.add_argument("--seed", type=int, default=TrainConfig.seed, help="seed of environments, initialization and sampling")
     p.add_argument("--physics-dt", type=float, default=EnvConfig.physics_dt_s, help="physics step [s] (1 ms in the paper)")
@@ -200,7 +218,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--reference-fade", type=_pair, default=TrainConfig.reference_fade,
                    help="with --no-curriculum: reference at full weight until iteration A, faded to zero at B (0,0: off)")
     p.add_argument("--init-from", default=None,
-                   help="start the actor (and its observation normalizer, then frozen) from this checkpoint.pt")
+                   help="start the actor (and its observation normalizer, then frozen) from this checkpoint.pt; the rollout "
+                        f"then defaults to {WalkerStart.num_envs} envs x {WalkerStart.steps_per_env} steps with GAE "
+                        f"lambda {WalkerStart.lam:g} (continued training keeps and improves a walker)")
     p.add_argument("--critic-warmup", type=int, default=TrainConfig.critic_warmup_iterations,
                    help="with --init-from: first iterations in which only the critic learns")
     p.add_argument("--bc-weight", type=float, default=TrainConfig.bc_weight,
@@ -216,7 +236,13 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-every", type=int, default=TrainConfig.save_every,
                    help="checkpoint, resume state and snapshot every this many iterations")
     p.add_argument("--out", default=None, help="run folder (default runs/<algo>-<timestamp>)")
-    p.add_argument("--resume", default=None, help="continue the run in this folder")
+    p.add_argument("--resume", default=None,
+                   help="continue the run in this folder; a walker (training wheels off) on the recipe's rollout that "
+                        f"starts a new phase (--robust, --speed-range, --energy-*, gate flags) switches to "
+                        f"{WalkerStart.num_envs} envs x {WalkerStart.steps_per_env} steps, GAE lambda {WalkerStart.lam:g} "
+                        "(recorded in phases.json)")
+    p.add_argument("--keep-rollout", action="store_true",
+                   help="with --resume into a new phase: keep the run's rollout shape and lambda")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (one line per save instead)")
     p.add_argument("--threads", type=int, default=EnvConfig.nthread, help="CPU threads for physics and for torch")
     add_config_flags(p, TrainConfig(), skip=SET_BY_FLAGS)
@@ -266,6 +292,14 @@ def main(argv=None) -> int:
         gates = {k: v for k, v in flag_overrides(args, GATE_FLAGS).items() if getattr(cfg.curriculum, k) != v}
         if gates:
             changes.update(gates)
+        recipe_rollout = (env.num_envs, cfg.steps_per_env, algo.lam) == (EnvConfig.num_envs, TrainConfig.steps_per_env,
+                                                                          AlgoConfig.lam)
+        if changes and recipe_rollout and not args.keep_rollout and walks(out):
+            start = WalkerStart()
+            env = dataclasses.replace(env, num_envs=start.num_envs)
+            algo = dataclasses.replace(algo, lam=start.lam)
+            cfg = dataclasses.replace(cfg, steps_per_env=start.steps_per_env)
+            changes["rollout"] = dataclasses.asdict(start)
         cfg = dataclasses.replace(cfg, iterations=args.iterations, env=env, robust_ramp=ramp, algo=algo,
                                   energy_limit_schedule=schedule,
                                   curriculum=dataclasses.replace(cfg.curriculum, **gates))
@@ -273,7 +307,7 @@ def main(argv=None) -> int:
         if changes:
             trainer.record_phase(changes)
     else:
-        if args.num_envs < 1 or args.iterations < 1 or args.steps_per_env < 1:
+        if min(*rollout_shape(args), args.iterations) < 1:
             print("error: --num-envs, --iterations and --steps-per-env must be at least 1", file=sys.stderr)
             return 2
         speeds = (args.speed,) if args.speed is not None else (args.speed_range or DEFAULT_SPEED_RANGE)

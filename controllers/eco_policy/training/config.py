@@ -111,6 +111,24 @@ def energy_threshold_j_for(speed_mps: float) -> float:
     return 60.0 + (speed_mps - 0.10) * 200.0
 
 
+@dataclass(frozen=True)
+class WalkerStart:
+    """The rollout of a run that starts from a walker (``--init-from``): the defaults there.
+
+    On a walker the critic cannot tell states apart finely enough to steer the policy: its
+    explained variance stayed at 0.0-0.35 after 30 warm-up iterations on the frozen policy
+    (standardized return targets did not raise it), and 24-step GAE(0.95) advantages, mostly
+    its terms, sent every continued walker downhill (reward per step -13 to -44 % in 30 actor
+    iterations, power x1.7-3.4), whatever its inputs, learning rate, clipping, discount or the
+    KL target (docs/finetune.md). Rollouts of 2.4 s with lambda = 1 give each action its measured
+    reward, the critic only a baseline and a far-off bootstrap: the same walkers then improve.
+    Same batch size (102 x 240 = 24,480 samples, against 1024 x 24 = 24,576)."""
+
+    num_envs: int = 102
+    steps_per_env: int = 240
+    lam: float = 1.0
+
+
 DEFAULT_SPEED_RANGE = EnvConfig.command_vx_mps
 DEFAULT_ENERGY_COEF = 0.001
 

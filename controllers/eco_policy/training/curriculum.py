@@ -141,7 +141,9 @@ class RobustRamp:
     """r drops by ``step`` after an iteration whose time between falls is below this (s): at a
     fixed r = 0.85, ECO's episodes went from 9.7 s to 1.5 s in 120 iterations."""
     hold_multipliers: bool = True
-    """ECO's Lagrange multipliers hold while r < 1 (as while the training wheels are on)."""
+    """ECO's Lagrange multipliers hold while r ramps towards 1 (as while the training wheels are on);
+    with ``step`` 0, r stays where it starts and the multipliers work at any r (nominal-physics ECO
+    runs, r = 0, otherwise had no constraint at all)."""
 
 
 def next_robust_scale(scale: float, stats: GateStats, cfg: RobustRamp) -> float:

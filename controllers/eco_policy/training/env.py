@@ -180,7 +180,6 @@ class BruceVecEnv:
         self.mass = np.full(n, float(self.model.body_subtreemass[0]))
         self.obs_hist = np.zeros((n, config.obs_frames, spec.OBS_FRAME), dtype=np.float32)
         self.critic_hist = np.zeros((n, config.critic_frames, spec.CRITIC_FRAME), dtype=np.float32)
-        self._last_sensors = None
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -314,7 +313,9 @@ class BruceVecEnv:
 
     def step(self, actions: np.ndarray):
         """Advance one policy step. Returns obs, critic_obs, reward, energy_cost_w, fallen,
-        timed_out, info. energy_cost_w is the mean over the substeps of sum |tau qd| (W)."""
+        timed_out, info. energy_cost_w is the mean over the substeps of sum |tau qd| (W);
+        ``info["timeout_critic_obs"]`` is the critic observation of the robots that timed out, in
+        the state their episode was cut at (before their reset), for the learner's bootstrap."""
         cfg, n = self.cfg, self.num_envs
         actions = np.clip(np.asarray(actions, dtype=float), -cfg.action_clip, cfg.action_clip)
         targets = self.joint_targets(actions)
@@ -359,11 +360,13 @@ class BruceVecEnv:
 
         done = fallen | timed_out
         done_ids = np.flatnonzero(done)
+        timeout_critic_obs = self._terminal_critic_obs(np.flatnonzero(timed_out))
         self._reset_envs(done_ids)
         obs, critic_obs = self._observe(np.arange(n), fill_history=False, reset_ids=done_ids)
         info = {"terms": {k: float(v.mean()) for k, v in terms.items()},
                 "vx_mps": float(ctx["vel_heading"][:, 0].mean()), "command_vx_mps": float(ctx["cmd"][:, 0].mean()),
-                "fall_low": float(low.mean()), "fall_tilt": float(tilted.mean()), "fall_contact": float(touching.mean())}
+                "fall_low": float(low.mean()), "fall_tilt": float(tilted.mean()), "fall_contact": float(touching.mean()),
+                "timeout_critic_obs": timeout_critic_obs}
         return obs, critic_obs, reward.astype(np.float32), energy_cost, fallen, timed_out, info
 
     def _reward_context(self, qpos, qvel, sensors, power) -> dict:
@@ -404,25 +407,43 @@ class BruceVecEnv:
         )
         self.qd_prev = qd.copy()
         self.vel_prev = v.copy()
-        self._last_sensors = dict(contact=contact, rpy=rpy, vel_heading=vel_heading)
         return ctx
 
     # ------------------------------------------------------------------ observations
-    def _observe(self, ids, fill_history: bool, reset_ids=None):
-        cfg, idx = self.cfg, self.index
-        qpos, qvel = self.state[:, self.sl_qpos], self.state[:, self.sl_qvel]
-        n = self.num_envs
+    def _clean_frame(self, rows=slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """(clean policy frame, roll-pitch-yaw) of the robots ``rows`` in their current state."""
+        idx = self.index
+        qpos, qvel = self.state[rows][:, self.sl_qpos], self.state[rows][:, self.sl_qvel]
         rpy = euler_xyz(qpos[:, idx.base_quat])
-        frame_clean = spec.policy_frame(self.commands, self.phase(), qpos[:, idx.leg_qpos] - NOMINAL_LEG_Q,
-                                        qvel[:, idx.leg_dof], qvel[:, idx.base_angvel], self.actions, rpy[:, :2])
-        frame = noisy_policy_frame(frame_clean, scaled_noise(cfg.noise, self.robust_scale), self.euler_bias, self.rng)
+        frame = spec.policy_frame(self.commands[rows], self.phase()[rows], qpos[:, idx.leg_qpos] - NOMINAL_LEG_Q,
+                                  qvel[:, idx.leg_dof], qvel[:, idx.base_angvel], self.actions[rows], rpy[:, :2])
+        return frame, rpy
+
+    def _critic_frame(self, frame_clean: np.ndarray, rpy: np.ndarray, rows=slice(None)) -> np.ndarray:
+        """The critic's frame of the robots ``rows``; their contacts are those of the last step, or
+        both feet for a robot just reset (not the contacts its previous episode ended with)."""
+        qvel = self.state[rows][:, self.sl_qvel]
         yaw = rpy[:, 2]
-        contact = (self._last_sensors["contact"] if self._last_sensors is not None else np.ones((n, 2), bool)).astype(float)
-        critic = critic_frame(frame_clean, to_heading_frame(yaw, qvel[:, idx.base_linvel]), yaw, self.push_force,
-                              self.push_torque, self.friction, self.mass, spec.stance_mask(self.phase()), contact)
+        critic = critic_frame(frame_clean, to_heading_frame(yaw, qvel[:, self.index.base_linvel]), yaw,
+                              self.push_force[rows], self.push_torque[rows], self.friction[rows], self.mass[rows],
+                              spec.stance_mask(self.phase()[rows]),
+                              self.contact_prev[rows].astype(float))
+        return np.clip(critic, -self.cfg.obs_clip, self.cfg.obs_clip).astype(np.float32)
+
+    def _terminal_critic_obs(self, rows: np.ndarray) -> np.ndarray:
+        """The critic observation of robots ``rows`` in their current state, before a reset."""
+        if len(rows) == 0:
+            return np.zeros((0, self.num_critic_obs), dtype=np.float32)
+        frame = self._critic_frame(*self._clean_frame(rows), rows)
+        return np.concatenate([self.critic_hist[rows, 1:], frame[:, None]], axis=1).reshape(len(rows), -1)
+
+    def _observe(self, ids, fill_history: bool, reset_ids=None):
+        cfg, n = self.cfg, self.num_envs
+        frame_clean, rpy = self._clean_frame()
+        frame = noisy_policy_frame(frame_clean, scaled_noise(cfg.noise, self.robust_scale), self.euler_bias, self.rng)
         refill = ids if fill_history else reset_ids
         push_frame(self.obs_hist, np.clip(frame, -cfg.obs_clip, cfg.obs_clip).astype(np.float32), refill)
-        push_frame(self.critic_hist, np.clip(critic, -cfg.obs_clip, cfg.obs_clip).astype(np.float32), refill)
+        push_frame(self.critic_hist, self._critic_frame(frame_clean, rpy), refill)
         return self.obs_hist.reshape(n, -1).copy(), self.critic_hist.reshape(n, -1).copy()
 
     # ------------------------------------------------------------------ exact resume
@@ -437,7 +458,6 @@ class BruceVecEnv:
         """Everything that makes the next step what it will be (for --resume)."""
         out = {k: copy.deepcopy(getattr(self, k)) for k in self._BUFFERS}
         out["rng"] = self.rng.bit_generator.state
-        out["last_sensors"] = copy.deepcopy(self._last_sensors)
         if self.cfg.randomization.needs_model_copies:
             out["models"] = {f: np.stack([getattr(m, f) for m in self.models]) for f in self._MODEL_FIELDS}
         return out
@@ -447,7 +467,6 @@ class BruceVecEnv:
             if k in state:  # resume files written before a buffer existed keep its default
                 setattr(self, k, copy.deepcopy(state[k]))
         self.rng.bit_generator.state = state["rng"]
-        self._last_sensors = copy.deepcopy(state["last_sensors"])
         if "models" in state:
             for f, values in state["models"].items():
                 for m, v in zip(self.models, values):

@@ -7,7 +7,9 @@ from dataclasses import dataclass
 
 import torch
 
-from controllers.eco_policy.training.algorithms import AlgoConfig, Batch, gae, monte_carlo_cost_advantages
+from controllers.eco_policy.training.algorithms import (
+    AlgoConfig, Batch, advantage_value_share, gae, monte_carlo_cost_advantages,
+)
 
 
 @dataclass
@@ -17,7 +19,8 @@ class RolloutStorage:
     actions: torch.Tensor  # (T, N, A)
     log_prob: torch.Tensor  # (T, N)
     values: torch.Tensor  # (T, N)
-    rewards: torch.Tensor  # (T, N), time-out bootstrap included
+    rewards: torch.Tensor  # (T, N) the environment's reward
+    bootstrap: torch.Tensor  # (T, N) gamma * V(s_t+1) where the episode timed out after step t, else 0
     costs: torch.Tensor  # (T, N) energy cost (W)
     dones: torch.Tensor  # (T, N) 1: the episode ended after this step
     cost_values: torch.Tensor  # (T, N) with a cost critic, else zeros
@@ -25,16 +28,21 @@ class RolloutStorage:
     @classmethod
     def empty(cls, steps: int, envs: int, num_obs: int, num_critic_obs: int, num_actions: int) -> "RolloutStorage":
         z = lambda *shape: torch.zeros(steps, envs, *shape)
-        return cls(z(num_obs), z(num_critic_obs), z(num_actions), z(), z(), z(), z(), z(), z())
+        return cls(z(num_obs), z(num_critic_obs), z(num_actions), z(), z(), z(), z(), z(), z(), z())
 
     def add(self, t: int, **step: torch.Tensor) -> None:
         """Store step t's tensors, by field name."""
         for name, value in step.items():
             getattr(self, name)[t] = value
 
+    def value_share(self, algo: AlgoConfig, last_values: torch.Tensor) -> float:
+        """Share of the reward advantages' variance that comes from the critic (see advantage_value_share)."""
+        return advantage_value_share(self.rewards, self.bootstrap, self.values, self.dones, last_values, algo.gamma,
+                                     algo.lam)
+
     def batch(self, algo: AlgoConfig, last_values: torch.Tensor, last_cost_values: torch.Tensor) -> Batch:
         steps, envs = self.rewards.shape
-        adv, ret = gae(self.rewards, self.values, self.dones, last_values, algo.gamma, algo.lam)
+        adv, ret = gae(self.rewards + self.bootstrap, self.values, self.dones, last_values, algo.gamma, algo.lam)
         if algo.cost_critic:
             cadv, cret = gae(self.costs, self.cost_values, self.dones, last_cost_values, algo.cost_gamma, algo.cost_lam)
         else:  # Monte Carlo cost returns (paper), truncated at the rollout's end, per-step baseline

@@ -37,7 +37,8 @@ class Trainer:
                   "episode_length_s", "energy_cost_w", "mirror_cost", "lambda_energy", "lambda_mirror",
                   "energy_limit_w", "bc_weight", "actor_frozen", "curriculum_weight", "assist_scale",
                   "reference_scale", "robust_scale", "gate_open", "speed_ratio", "time_between_falls_s", "fall_rate",
-                  "approx_kl", "clip_fraction", "explained_variance", "entropy", "learning_rate", "loss_value", "action_std",
+                  "approx_kl", "clip_fraction", "explained_variance", "advantage_value_share", "entropy", "learning_rate",
+                  "loss_value", "action_std",
                   "time_physics_s", "time_env_s", "time_inference_s", "time_update_s")
 
     def __init__(self, cfg: TrainConfig, out: Path, resume: bool = False):
@@ -130,9 +131,17 @@ class Trainer:
             command_vx_sum += info["command_vx_mps"]
             self.ep_return[done], self.ep_length[done] = 0.0, 0
             falls += int(fallen.sum())
-            # time-out bootstrapping: the episode did not end, the clock did
-            reward = reward + cfg.algo.gamma * values * torch.from_numpy(timed_out.astype(np.float32))
+            # time-out bootstrapping: the episode did not end, the clock did; the value of the state
+            # it was cut at (before the reset), V(s_t+1)
+            bootstrap = torch.zeros(n)
+            if timed_out.any():
+                tick = time.perf_counter()
+                with torch.no_grad():
+                    cut = pol.value(torch.from_numpy(info["timeout_critic_obs"]))
+                    bootstrap[torch.from_numpy(timed_out)] = cfg.algo.gamma * cut
+                inference_s += time.perf_counter() - tick
             store.add(t, obs=obs_t, critic_obs=cobs_t, actions=actions, log_prob=logp, values=values, rewards=reward,
+                      bootstrap=bootstrap,
                       costs=torch.from_numpy(energy.astype(np.float32)), dones=torch.from_numpy(done.astype(np.float32)))
             for k, v in info["terms"].items():
                 terms_sum[k] = terms_sum.get(k, 0.0) + v / t_steps
@@ -145,6 +154,7 @@ class Trainer:
             last_cost_values = pol.cost_values(torch.from_numpy(self.critic_obs))[0] if len(pol.cost_critics) else torch.zeros(n)
         batch = store.batch(cfg.algo, last_values, last_cost_values)
         stats = dict(energy_cost_w=float(store.costs.mean()), reward_per_step=float(store.rewards.mean()),
+                     advantage_value_share=store.value_share(cfg.algo, last_values),
                      fall_rate=falls / (t_steps * n), episode_length_s=float(np.mean(finished_len)) if finished_len else math.nan,
                      episode_reward=float(np.mean(finished_ret)) if finished_ret else math.nan)
         dt = cfg.env.policy_dt_s
@@ -183,7 +193,7 @@ class Trainer:
         frozen = self.iteration < self.cfg.critic_warmup_iterations
         if self.cfg.init_from and self.iteration == self.cfg.critic_warmup_iterations:
             self.learner.restart_actor(self.cfg.actor_start_lr)
-        ramping = (self.robust_scale is not None and self.env.robust_scale < 1.0
+        ramping = (self.robust_scale is not None and self.env.robust_scale < 1.0 and self.cfg.robust_ramp.step > 0
                    and self.cfg.robust_ramp.hold_multipliers)
         self.learner.multipliers_hold = ramping or (self.cfg.multipliers_after_curriculum and self.weight is not None
                                                     and weight > 0)
@@ -259,9 +269,11 @@ class Trainer:
         self.trained_scales = tuple(state.get("trained_scales", self.trained_scales))
         if self.robust_scale is not None and state.get("robust_scale") is not None:
             self.robust_scale = state["robust_scale"]
-        self.env.set_state(state["env"])
-        self.obs, self.critic_obs = state["obs"], state["critic_obs"]
-        self.ep_return, self.ep_length = state["ep_return"], state["ep_length"]
+        if len(state["ep_length"]) == self.env.num_envs:
+            self.env.set_state(state["env"])
+            self.obs, self.critic_obs = state["obs"], state["critic_obs"]
+            self.ep_return, self.ep_length = state["ep_return"], state["ep_length"]
+        # else a new phase with another rollout shape (phases.json): the robots start afresh
         torch.set_rng_state(state["torch_rng"])
         self.generator.set_state(state["generator"])
         truncate_progress(self.out / "progress.csv", self.iteration)  # the CSV continues seamlessly
