@@ -209,3 +209,17 @@ def test_every_config_field_is_a_flag_with_its_default_and_sets_the_config(tmp_p
     assert "fixed at --resume" in err and len(err.splitlines()) == 1
     assert train_main(["--resume", str(out), "--iterations", "2", "--reward-scale", "low_speed=1"]) == 2
     assert "--reward-scale: configuration fields are fixed" in capsys.readouterr().err
+
+
+def test_help_is_grouped_with_a_short_usage_line():
+    from controllers.eco_policy.training.cli import make_parser
+
+    text = make_parser().format_help()
+    usage = text.split("\n\n")[0]
+    assert len(usage.splitlines()) == 1 and len(usage) < 100
+    for heading in ("run:", "commands, reward and energy:", "training wheels (curriculum, from scratch):",
+                    "starting from a walker (--init-from):", "configuration fields: --algo.*:",
+                    "configuration fields: --env.randomization.*:"):
+        assert "\n" + heading + "\n" in text, heading
+    algo_group = text.split("configuration fields: --algo.*:")[1].split("\n\n")[0]
+    assert "--algo.num-epochs" in algo_group and "--env." not in algo_group

@@ -101,7 +101,7 @@ RAMP_FLAGS = {  # flag: (RobustRamp field, help)
 }
 
 
-def add_override_flags(p: argparse.ArgumentParser, flags: dict, defaults) -> None:
+def add_override_flags(p, flags: dict, defaults) -> None:
     """Optional float flags that override fields of a config dataclass (None = keep its value);
     they apply to a fresh run and, as a recorded phase change, at --resume."""
     for flag, (field, what) in flags.items():
@@ -161,90 +161,98 @@ SET_BY_FLAGS = (
 def make_parser() -> argparse.ArgumentParser:
     """The training command line (its defaults are the recipe; see build_config)."""
     p = argparse.ArgumentParser(prog="python -m controllers.eco_policy.train", description=__doc__.split("\n\n")[0],
+                                usage="%(prog)s [--algo ALGO] [--out RUN | --resume RUN] [options]",
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--algo", choices=ALGORITHMS, default="eco")
-    p.add_argument("--speed", type=float, default=None, help="one commanded forward speed [m/s] instead of a range")
-    p.add_argument("--speed-range", type=_pair, default=None,
+    run = p.add_argument_group("run", "what to train, where, for how long")
+    cmd = p.add_argument_group("commands, reward and energy")
+    learn = p.add_argument_group("rollout, networks and learning rates")
+    wheels = p.add_argument_group("training wheels (curriculum, from scratch)")
+    walker = p.add_argument_group("starting from a walker (--init-from)")
+    robust = p.add_argument_group("robustness phase (randomization, noise, pushes and their ramp)")
+    run.add_argument("--algo", choices=ALGORITHMS, default="eco",
+                     help="ppo (energy penalty), eco (PPO-Lagrangian), p3o, ipo or crpo")
+    cmd.add_argument("--speed", type=float, default=None, help="one commanded forward speed [m/s] instead of a range")
+    cmd.add_argument("--speed-range", type=_pair, default=None,
                    help=f"lo,hi [m/s]: vx sampled per episode, one command-conditioned policy (default "
                         f"{DEFAULT_SPEED_RANGE[0]},{DEFAULT_SPEED_RANGE[1]}: above 0.1 m/s standing still earns much "
                         f"less tracking reward than walking); with --resume: a new range from here on")
-    p.add_argument("--vy-range", type=_pair, default=EnvConfig.command_vy_mps, help="lo,hi [m/s]: lateral command range")
-    p.add_argument("--yaw-rate-range", type=_pair, default=EnvConfig.command_yaw_radps,
+    cmd.add_argument("--vy-range", type=_pair, default=EnvConfig.command_vy_mps, help="lo,hi [m/s]: lateral command range")
+    cmd.add_argument("--yaw-rate-range", type=_pair, default=EnvConfig.command_yaw_radps,
                    help="lo,hi [rad/s]: turning command range")
-    p.add_argument("--energy-threshold", type=float, default=None,
+    cmd.add_argument("--energy-threshold", type=float, default=None,
                    help="energy budget b1 in J per 24 s episode (default 60/70/80 J at 0.10/0.15/0.20 m/s); "
                         "the constraint is on the mean power: b1 / 24 s (60 J = 2.5 W)")
-    p.add_argument("--energy-coef", type=float, default=None,
+    cmd.add_argument("--energy-coef", type=float, default=None,
                    help=f"PPO baseline: energy penalty mu_e (reward -mu_e * W; default {DEFAULT_ENERGY_COEF:g}; "
                         "also at --resume, a recorded phase change)")
-    p.add_argument("--num-envs", type=int, default=None,
+    learn.add_argument("--num-envs", type=int, default=None,
                    help=f"parallel environments (default {EnvConfig.num_envs}; {WalkerStart.num_envs} with --init-from)")
-    p.add_argument("--steps-per-env", type=int, default=None,
+    learn.add_argument("--steps-per-env", type=int, default=None,
                    help=f"policy steps per environment per iteration (default {TrainConfig.steps_per_env}; "
                         f"{WalkerStart.steps_per_env} with --init-from)")
-    p.add_argument("--iterations", type=int, default=TrainConfig.iterations, help="total iterations (also when resuming)")
-    p.add_argument("--seed", type=int, default=TrainConfig.seed, help="seed of environments, initialization and sampling")
-    p.add_argument("--physics-dt", type=float, default=EnvConfig.physics_dt_s, help="physics step [s] (1 ms in the paper)")
+    run.add_argument("--iterations", type=int, default=TrainConfig.iterations, help="total iterations (also when resuming)")
+    run.add_argument("--seed", type=int, default=TrainConfig.seed, help="seed of environments, initialization and sampling")
+    learn.add_argument("--physics-dt", type=float, default=EnvConfig.physics_dt_s, help="physics step [s] (1 ms in the paper)")
     algo = AlgoConfig()
-    p.add_argument("--learning-rate", type=float, default=algo.learning_rate, help="Adam learning rate")
-    p.add_argument("--lambda-lr", type=float, default=algo.lambda_lr,
+    learn.add_argument("--learning-rate", type=float, default=algo.learning_rate, help="Adam learning rate")
+    learn.add_argument("--lambda-lr", type=float, default=algo.lambda_lr,
                    help="Adam learning rate of ECO's Lagrange multipliers")
-    p.add_argument("--init-std", type=float, default=None,
+    learn.add_argument("--init-std", type=float, default=None,
                    help=f"initial action std (default {algo.init_std:g}; with --init-from: the starting policy's own)")
-    p.add_argument("--actor-hidden", type=int, nargs="+", default=list(algo.actor_hidden),
+    learn.add_argument("--actor-hidden", type=int, nargs="+", default=list(algo.actor_hidden),
                    help="actor hidden layer sizes")
-    p.add_argument("--critic-hidden", type=int, nargs="+", default=list(algo.critic_hidden),
+    learn.add_argument("--critic-hidden", type=int, nargs="+", default=list(algo.critic_hidden),
                    help="critic hidden layer sizes")
-    p.add_argument("--cost-critic", action="store_true", help="learn a cost value function instead of Monte Carlo")
-    p.add_argument("--reward-set", default=EnvConfig.reward_set, choices=("paper", "authors"),
+    learn.add_argument("--cost-critic", action="store_true", help="learn a cost value function instead of Monte Carlo")
+    cmd.add_argument("--reward-set", default=EnvConfig.reward_set, choices=("paper", "authors"),
                    help="the ECO authors' (Humanoid-Gym style, with low-speed and hard-tracking terms) or the paper's "
                         "table; with the paper's, assisted robots learned to step in place")
-    p.add_argument("--reward-scale", type=_reward_scale, action="append", metavar="TERM=SCALE",
+    cmd.add_argument("--reward-scale", type=_reward_scale, action="append", metavar="TERM=SCALE",
                    help="set one reward term's scale (repeatable), e.g. track_vel_hard=2.0 (the authors' set: 0.5); "
                         "recorded in the configuration")
-    p.add_argument("--obs-frames", type=int, default=EnvConfig.obs_frames, help="stacked policy frames (paper: 15)")
-    p.add_argument("--no-curriculum", action="store_true",
+    learn.add_argument("--obs-frames", type=int, default=EnvConfig.obs_frames, help="stacked policy frames (paper: 15)")
+    wheels.add_argument("--no-curriculum", action="store_true",
                    help="no training wheels: no assist, reference only by --reference-fade")
-    p.add_argument("--start-weight", type=float, default=None,
+    wheels.add_argument("--start-weight", type=float, default=None,
                    help=f"curriculum weight w at the start: assist = clip(w-1,0,1), reference = clip(w,0,1) "
                         f"(default {C.Curriculum.start_weight:g}, 0 with --init-from)")
-    add_override_flags(p, GATE_FLAGS, C.Curriculum())
-    p.add_argument("--assist-kp", type=float, default=C.Assist.kp_nm_per_rad, help="assist torque stiffness [Nm/rad] at full assist")
-    p.add_argument("--assist-kd", type=float, default=C.Assist.kd_nms_per_rad, help="assist torque damping [Nms/rad] at full assist")
-    p.add_argument("--assist-velocity-gain", type=float, default=C.Assist.velocity_gain_per_s,
+    add_override_flags(wheels, GATE_FLAGS, C.Curriculum())
+    wheels.add_argument("--assist-kp", type=float, default=C.Assist.kp_nm_per_rad, help="assist torque stiffness [Nm/rad] at full assist")
+    wheels.add_argument("--assist-kd", type=float, default=C.Assist.kd_nms_per_rad, help="assist torque damping [Nms/rad] at full assist")
+    wheels.add_argument("--assist-velocity-gain", type=float, default=C.Assist.velocity_gain_per_s,
                    help="assist force mass * gain * (commanded - base velocity) [1/s] at full assist (0: off)")
-    p.add_argument("--residual-margin", type=float, default=EnvConfig.residual_margin_rad,
+    wheels.add_argument("--residual-margin", type=float, default=EnvConfig.residual_margin_rad,
                    help="residual bound margin [rad] on the reference's joints while the reference is on")
-    p.add_argument("--reference-fade", type=_pair, default=TrainConfig.reference_fade,
+    wheels.add_argument("--reference-fade", type=_pair, default=TrainConfig.reference_fade,
                    help="with --no-curriculum: reference at full weight until iteration A, faded to zero at B (0,0: off)")
-    p.add_argument("--init-from", default=None,
+    walker.add_argument("--init-from", default=None,
                    help="start the actor (and its observation normalizer, then frozen) from this checkpoint.pt; the rollout "
                         f"then defaults to {WalkerStart.num_envs} envs x {WalkerStart.steps_per_env} steps with GAE "
                         f"lambda {WalkerStart.lam:g} (continued training keeps and improves a walker)")
-    p.add_argument("--critic-warmup", type=int, default=TrainConfig.critic_warmup_iterations,
+    walker.add_argument("--critic-warmup", type=int, default=TrainConfig.critic_warmup_iterations,
                    help="with --init-from: first iterations in which only the critic learns")
-    p.add_argument("--bc-weight", type=float, default=TrainConfig.bc_weight,
+    walker.add_argument("--bc-weight", type=float, default=TrainConfig.bc_weight,
                    help="with --init-from: weight of ||mu(s) - mu_start(s)||^2, faded to 0 by --bc-until")
-    p.add_argument("--bc-until", type=int, default=TrainConfig.bc_until_iteration, help="iteration at which the behaviour-cloning term is gone")
-    p.add_argument("--energy-schedule", type=_numbers(4), default=None,
+    walker.add_argument("--bc-until", type=int, default=TrainConfig.bc_until_iteration, help="iteration at which the behaviour-cloning term is gone")
+    cmd.add_argument("--energy-schedule", type=_numbers(4), default=None,
                    help="START_J,END_J,FROM,TO: the energy threshold (J per 24 s) moves linearly from START_J at "
                         "iteration FROM to END_J at iteration TO (overrides --energy-threshold)")
-    p.add_argument("--robust", action="store_true",
+    robust.add_argument("--robust", action="store_true",
                    help="the paper's domain randomization, observation noise and training pushes (the final phase; "
                         "with --resume: switched on from here on)")
-    add_override_flags(p, RAMP_FLAGS, C.RobustRamp())
-    p.add_argument("--save-every", type=int, default=TrainConfig.save_every,
+    add_override_flags(robust, RAMP_FLAGS, C.RobustRamp())
+    run.add_argument("--save-every", type=int, default=TrainConfig.save_every,
                    help="checkpoint, resume state and snapshot every this many iterations")
-    p.add_argument("--out", default=None, help="run folder (default runs/<algo>-<timestamp>)")
-    p.add_argument("--resume", default=None,
+    run.add_argument("--out", default=None, help="run folder (default runs/<algo>-<timestamp>)")
+    run.add_argument("--resume", default=None,
                    help="continue the run in this folder; a walker (training wheels off) on the recipe's rollout that "
                         f"starts a new phase (--robust, --speed-range, --energy-*, gate flags) switches to "
                         f"{WalkerStart.num_envs} envs x {WalkerStart.steps_per_env} steps, GAE lambda {WalkerStart.lam:g} "
                         "(recorded in phases.json)")
-    p.add_argument("--keep-rollout", action="store_true",
+    run.add_argument("--keep-rollout", action="store_true",
                    help="with --resume into a new phase: keep the run's rollout shape and lambda")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (one line per save instead)")
-    p.add_argument("--threads", type=int, default=EnvConfig.nthread, help="CPU threads for physics and for torch")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar (one line per save instead)")
+    run.add_argument("--threads", type=int, default=EnvConfig.nthread, help="CPU threads for physics and for torch")
     add_config_flags(p, TrainConfig(), skip=SET_BY_FLAGS)
     return p
 

@@ -105,16 +105,21 @@ TRAINING_FLAGS_HELP = ("every field of the training configuration (the defaults 
 
 def add_config_flags(parser: argparse.ArgumentParser, config, skip: tuple = (), title: str = "configuration fields",
                      description: str = TRAINING_FLAGS_HELP) -> None:
-    """One flag per leaf field of ``config`` (a dataclass instance), in an argument group."""
-    group = parser.add_argument_group(title, description)
+    """One flag per leaf field of ``config`` (a dataclass instance), in one argument group per
+    nested config (``--algo.*``, ``--env.randomization.*``, ...)."""
+    groups: dict[str, argparse._ArgumentGroup] = {}
     for name, default, doc in leaf_fields(config):
         if name in skip or isinstance(default, dict) or (isinstance(default, tuple) and default
                                                         and not all(isinstance(v, (int, float)) for v in default)):
             continue
+        section = name.rpartition(".")[0]
+        if section not in groups:
+            heading = f"{title}: --{section.replace('_', '-')}.*" if section else title
+            groups[section] = parser.add_argument_group(heading, None if groups else description)
         text = f"{doc} (default: {_shown(default)})" if doc else f"(default: {_shown(default)})"
-        group.add_argument("--" + name.replace("_", "-"), dest=PREFIX + name, type=_typed(default),
-                           default=argparse.SUPPRESS, help=text.replace("%", "%%"),
-                           metavar=type(default).__name__.upper() if default is not None else "VALUE")
+        groups[section].add_argument("--" + name.replace("_", "-"), dest=PREFIX + name, type=_typed(default),
+                                     default=argparse.SUPPRESS, help=text.replace("%", "%%"),
+                                     metavar=type(default).__name__.upper() if default is not None else "VALUE")
 
 
 def given_fields(args: argparse.Namespace) -> dict[str, object]:
