@@ -98,3 +98,11 @@ def test_monte_carlo_cost_advantages_carry_no_step_index_pattern_but_keep_the_si
     assert adv.mean(dim=1).abs().max() < 1e-4  # no step-index pattern
     ranking = torch.corrcoef(torch.stack([adv[0], extra]))[0, 1]
     assert ranking > 0.9  # costlier environments get larger cost advantages
+
+
+def test_eco_with_standardized_cost_advantages_reaches_the_feasible_optimum():
+    """Standardized cost advantages change the multiplier's units (the cost advantage's std is
+    SIGMA here), not the constrained optimum."""
+    learner, hist = solve("eco", iterations=600, standardize_cost_advantages=True)
+    assert mean_tail(hist) == pytest.approx(1.0, abs=0.08)
+    assert float(learner.lambdas[0]) == pytest.approx(2.0 * SIGMA, abs=0.2)

@@ -109,6 +109,9 @@ class AlgoConfig:
     normalize_advantages: bool = True
     """Standardize reward advantages (rsl_rl); cost advantages are only centred, in their
     own units (W), as in OmniSafe's PPO-Lagrangian."""
+    standardize_cost_advantages: bool = False
+    """Also standardize the energy-cost advantages (ECO): the multiplier then weighs the energy
+    against the reward in the same units, instead of W-steps against a unit-variance reward."""
     energy_limit_w: float = 2.5
     """Energy threshold b_E (W, mean per-step sum |tau qd|); 60 J per 24 s episode = 2.5 W."""
     mirror_limit: float = 0.05
@@ -276,6 +279,8 @@ class ConstrainedPPO:
         if cfg.normalize_advantages:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         cadv = cadv - cadv.mean()
+        if cfg.standardize_cost_advantages:
+            cadv = cadv / (cadv.std() + 1e-8)
         size = adv.shape[0]
         mb = max(1, size // cfg.num_minibatches)
         mirrored = cfg.use_mirror and self.mirror_obs is not None
