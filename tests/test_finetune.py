@@ -102,28 +102,28 @@ def test_time_outs_give_the_critic_the_state_they_cut_and_resets_start_on_both_f
     env.close()
 
 
-def run_rows(reward_before, reward_after, speed_after=1.0, energy_after=9.0, falls_after=0.0):
-    rows = []
-    for it in range(1, 61):
-        after = it > 50
-        rows.append(dict(iteration=it, env_steps=it * 1000, reward_per_step=reward_after if after else reward_before,
-                         speed_ratio=speed_after if after else 1.0, energy_cost_w=energy_after if after else 9.0,
-                         fall_rate=falls_after / 1000 if after else 0.0, explained_variance=0.5))
-    return [{k: str(v) for k, v in r.items()} for r in rows]
+def run_progress(reward_before, reward_after, speed_after=1.0, energy_after=9.0, falls_after=0.0):
+    """Progress columns of a 60-iteration run, 1000 samples per iteration, changing after 50."""
+    after = [it > 50 for it in range(1, 61)]
+    pick = lambda a, b: [b if x else a for x in after]
+    return dict(iteration=[float(i) for i in range(1, 61)], env_steps=[i * 1000.0 for i in range(1, 61)],
+                reward_per_step=pick(reward_before, reward_after), speed_ratio=pick(1.0, speed_after),
+                energy_cost_w=pick(9.0, energy_after), fall_rate=pick(0.0, falls_after / 1000),
+                explained_variance=[0.5] * 60)
 
 
 def test_finetune_check_bars(capsys):
-    assert F.report(run_rows(0.05, 0.051), 30, 10, "ppo", robust=True)
-    assert not F.report(run_rows(0.05, 0.04), 30, 10, "ppo", robust=False)  # reward fell by 20 %
-    assert not F.report(run_rows(0.05, 0.05, speed_after=1.3), 30, 10, "ppo", robust=False)
-    assert not F.report(run_rows(0.05, 0.05, energy_after=12.0), 30, 10, "ppo", robust=False)
-    assert not F.report(run_rows(0.05, 0.05, energy_after=9.0), 30, 10, "eco", robust=False)  # ECO must lower it
-    assert not F.report(run_rows(0.05, 0.05, falls_after=3), 30, 10, "ppo", robust=True)
-    assert F.report(run_rows(0.05, 0.05, falls_after=3), 30, 10, "ppo", robust=False)
-    before = F.window(run_rows(0.05, 0.05), 21, 30)
+    assert F.report(run_progress(0.05, 0.051), 30, 10, "ppo", robust=True)
+    assert not F.report(run_progress(0.05, 0.04), 30, 10, "ppo", robust=False)  # reward fell by 20 %
+    assert not F.report(run_progress(0.05, 0.05, speed_after=1.3), 30, 10, "ppo", robust=False)
+    assert not F.report(run_progress(0.05, 0.05, energy_after=12.0), 30, 10, "ppo", robust=False)
+    assert not F.report(run_progress(0.05, 0.05, energy_after=9.0), 30, 10, "eco", robust=False)  # ECO must lower it
+    assert not F.report(run_progress(0.05, 0.05, falls_after=3), 30, 10, "ppo", robust=True)
+    assert F.report(run_progress(0.05, 0.05, falls_after=3), 30, 10, "ppo", robust=False)
+    before = F.window(run_progress(0.05, 0.05), 21, 30)
     assert dataclasses.astuple(before)[:6] == pytest.approx((21, 30, 0.05, 1.0, 9.0, 0.0))
     with pytest.raises(ValueError):
-        F.report(run_rows(0.05, 0.05)[:35], 30, 10, "ppo", robust=False)
+        F.report({k: v[:35] for k, v in run_progress(0.05, 0.05).items()}, 30, 10, "ppo", robust=False)
     out = capsys.readouterr().out
     assert "PASS" in out and "FAIL" in out
 
@@ -135,7 +135,7 @@ def test_finetune_check_runs_continues_and_refuses_other_settings(tmp_path, caps
     out = capsys.readouterr().out
     assert "iterations 2-2 (start policy) -> 3-3" in out and "reward per step" in out
     assert F.main(["--iterations", "4", *tiny[2:]]) in (0, 1)  # a longer check continues the same run
-    assert len(F.read_progress(tmp_path / "check")) == 4
+    assert len(F.read_progress(tmp_path / "check")["iteration"]) == 4
     capsys.readouterr()
     assert F.main([*tiny[:-1], "--seed", "3", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
@@ -155,7 +155,7 @@ def test_resume_of_a_walker_into_a_new_phase_switches_to_the_walker_rollout(tmp_
         assert train_main(["--resume", str(out), "--iterations", "2", "--speed-range", "0.1,0.2", "--no-progress",
                            *extra]) == 0
         cfg = json.loads((out / "config.json").read_text())
-        steps = [int(r["env_steps"]) for r in F.read_progress(out)]
+        steps = [int(x) for x in F.read_progress(out)["env_steps"]]
         phase = json.loads((out / "phases.json").read_text())[0]
         if name == "switch":
             start = WalkerStart()

@@ -16,7 +16,6 @@ are appended to phases.json.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import math
@@ -34,6 +33,7 @@ from controllers.eco_policy.training.config import (
     energy_threshold_j_for, robust_env, robustness_on,
 )
 from controllers.eco_policy.training.config_fields import add_config_flags, given_fields, replace_fields
+from controllers.eco_policy.training.curves import read_progress
 from controllers.eco_policy.training.env import EnvConfig
 from controllers.eco_policy.training.trainer import Trainer
 
@@ -49,9 +49,8 @@ def rollout_shape(args) -> tuple[int, int]:
 
 def walks(run: Path) -> bool:
     """The run's last iteration trained without training wheels (curriculum weight 0 or none)."""
-    with open(run / "progress.csv", newline="") as fh:
-        last = list(csv.DictReader(fh))[-1:]
-    return bool(last) and not float(last[0]["curriculum_weight"]) > 0.0  # nan: no curriculum
+    weights = read_progress(run).get("curriculum_weight", [])
+    return bool(weights) and not weights[-1] > 0.0  # nan: no curriculum
 
 
 def build_config(args) -> TrainConfig:

@@ -22,7 +22,6 @@ A run folder that already holds the same configuration is continued, not restart
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from dataclasses import dataclass
@@ -31,6 +30,7 @@ from pathlib import Path
 from controllers.eco_policy.training import cli
 from controllers.eco_policy.training.config import config_from_dict, config_to_dict, robustness_on
 from controllers.eco_policy.training.config_fields import given_fields, replace_fields
+from controllers.eco_policy.training.curves import read_progress
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "eco" / "v0.30" / "checkpoint.pt"
 
@@ -49,31 +49,21 @@ class Window:
     explained_variance: float
 
 
-def read_progress(run: Path) -> list[dict]:
-    path = Path(run) / "progress.csv"
-    if not path.exists():
-        raise FileNotFoundError(f"{path} not found: not a training run folder")
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
-
-
-def window(rows: list[dict], first: int, last: int) -> Window:
-    """Means of iterations ``first``..``last`` (1-based, inclusive) of a run's progress rows."""
-    sel = [r for r in rows if first <= int(r["iteration"]) <= last]
+def window(progress: dict[str, list[float]], first: int, last: int) -> Window:
+    """Means of iterations ``first``..``last`` (1-based, inclusive) of a run's progress columns
+    (:func:`controllers.eco_policy.training.curves.read_progress`)."""
+    its = [int(i) for i in progress.get("iteration", [])]
+    sel = [k for k, it in enumerate(its) if first <= it <= last]
     if len(sel) != last - first + 1:
-        raise ValueError(f"iterations {first}-{last} are not all in the run ({len(rows)} rows)")
+        raise ValueError(f"iterations {first}-{last} are not all in the run ({len(its)} rows)")
 
     def mean(key):
-        return sum(float(r[key]) for r in sel) / len(sel)
+        return sum(progress[key][k] for k in sel) / len(sel)
 
-    prev_steps = {int(r["iteration"]): float(r["env_steps"]) for r in rows}
-    falls = 0.0
-    for r in sel:
-        it = int(r["iteration"])
-        samples = float(r["env_steps"]) - prev_steps.get(it - 1, 0.0)
-        falls += float(r["fall_rate"]) * samples
-    return Window(first, last, mean("reward_per_step"), mean("speed_ratio"),
-                  mean("energy_cost_w"), falls, mean("explained_variance"))
+    steps = progress["env_steps"]
+    falls = sum(progress["fall_rate"][k] * (steps[k] - (steps[k - 1] if k else 0.0)) for k in sel)
+    return Window(first, last, mean("reward_per_step"), mean("speed_ratio"), mean("energy_cost_w"), falls,
+                  mean("explained_variance"))
 
 
 def verdict(before: Window, after: Window, algo: str, robust: bool) -> list[tuple[str, bool, str]]:
@@ -95,12 +85,12 @@ def verdict(before: Window, after: Window, algo: str, robust: bool) -> list[tupl
     return lines
 
 
-def report(rows: list[dict], warmup: int, size: int, algo: str, robust: bool) -> bool:
-    last = int(rows[-1]["iteration"])
+def report(progress: dict[str, list[float]], warmup: int, size: int, algo: str, robust: bool) -> bool:
+    last = int(progress["iteration"][-1]) if progress.get("iteration") else 0
     if warmup < size or last < warmup + size:
         raise ValueError(f"the run needs a critic warm-up of >= {size} iterations and >= {size} after it "
                          f"(warm-up {warmup}, {last} iterations)")
-    before, after = window(rows, warmup - size + 1, warmup), window(rows, last - size + 1, last)
+    before, after = window(progress, warmup - size + 1, warmup), window(progress, last - size + 1, last)
     ok = True
     print(f"iterations {before.first}-{before.last} (start policy) -> {after.first}-{after.last}; "
           f"critic explained variance {before.explained_variance:.2f} -> {after.explained_variance:.2f}")
@@ -163,8 +153,8 @@ def main(argv=None) -> int:
             if rc:
                 return rc
         run = args.out if args.evaluate is None else args.evaluate
-        if not (Path(run) / "config.json").exists():
-            raise FileNotFoundError(f"{run}/config.json not found: not a training run folder")
+        if not (Path(run) / "config.json").exists() or not (Path(run) / "progress.csv").exists():
+            raise FileNotFoundError(f"{run}: no config.json and progress.csv, not a training run folder")
         cfg = config_from_dict(json.loads((Path(run) / "config.json").read_text()))
         robust = robustness_on(cfg.env) and cfg.robust_ramp.start_scale >= 1.0
         ok = report(read_progress(run), cfg.critic_warmup_iterations, args.window, cfg.algo.algo, robust)
