@@ -1,13 +1,20 @@
-"""Push-recovery sweep: the largest push each controller survives, in 8 directions.
+"""Push-recovery sweep: the largest push each controller survives, per direction, and the weakest direction.
 
-    python -m evaluation.push --controllers stand,eco --speed 0.1 --durations 0.1 --out results/push
+    python -m evaluation.push --controllers stand,eco --speed 0.1 --directions 16 --refine-deg 5 --out results/push
 
-For each controller, push duration, direction (0 deg = forward, counter-clockwise, every
-45 deg) and vulnerable moment (double support -> lift-off of the left foot, and of the
-right foot), the threshold is found by bisection between 0 and --max-force N to 1 N
-resolution. The reported threshold per direction is the smaller of the two moments (as in
-the paper). **Survival: no fall (base below 0.25 m, tilt above 1 rad, or a non-foot link
-on the floor) within 3 s after the push ends.**
+For each controller, push duration, direction (0 deg = forward, counter-clockwise; --directions
+N: every 360/N deg, default 8, or a list of angles) and vulnerable moment (double support ->
+lift-off of the left foot, and of the right foot), the threshold is found by bisection between
+0 and --max-force N to 1 N resolution. The reported threshold per direction is the smaller of
+the two moments (as in the paper). **Survival: no fall (base below 0.25 m, tilt above 1 rad, or
+a non-foot link on the floor) within 3 s after the push ends.**
+
+The weakest direction is the smallest threshold over every evaluated angle and moment. With
+--refine-deg D, a golden-section search in angle (:func:`search_weakest_angle`) then narrows
+the bracket between the weakest grid direction's two neighbours, at its weaker lift-off foot,
+until it is at most D deg wide; every angle it evaluates is kept. The mirror check compares
+the threshold at angle a with left lift-off against -a with right lift-off (equal for a
+mirror-symmetric gait).
 
 Each (controller, duration, moment) walks to the moment once; every trial of its
 bisections then starts from that snapshot (simulator + controller state) instead of
@@ -15,8 +22,9 @@ re-simulating the warm-up. Tasks run in parallel processes (--jobs) or on a Ray 
 (--executor ray). Each finished task is written atomically to --out/tasks/<key>.json, its
 key a digest of everything that changes its result (controller and its checkpoint hashes,
 the model file, duration, moment, speed, warm-up, bisection range and resolution, seed,
-directions); a re-run with the same --out runs only the tasks whose key is not there.
-push.json / push.csv are rebuilt from all stored tasks made with the request's settings.
+directions; for a refinement also its bracket and --refine-deg); a re-run with the same --out
+runs only the tasks whose key is not there. push.json / push.csv are rebuilt from all stored
+tasks made with the request's settings.
 """
 
 from __future__ import annotations
@@ -25,14 +33,17 @@ import argparse
 import csv
 import io
 import math
+import re
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
-from functools import partial
+from functools import lru_cache, partial
 from pathlib import Path
+from typing import Callable
 
 from tqdm import tqdm
 
+from controllers.registry import split_label
 from evaluation.trials import (
     default_jobs, digest, load_records, worker_context, write_json_atomic, write_text_atomic,
 )
@@ -40,6 +51,13 @@ from evaluation.trials import (
 DIRECTIONS_DEG = tuple(range(0, 360, 45))
 MOMENTS = ("liftoff_left", "liftoff_right")
 SURVIVAL_S = 3.0
+MAX_DIRECTIONS = 360
+"""Largest --directions count."""
+MIN_REFINE_DEG = 0.1
+"""Narrowest --refine-deg bracket (the refined angles are rounded to ANGLE_DECIMALS)."""
+ANGLE_DECIMALS = 3
+GOLDEN = (3.0 - math.sqrt(5.0)) / 2.0
+"""Golden-section fraction: a probe goes this far into the larger part of the bracket."""
 
 
 @dataclass(frozen=True)
@@ -144,44 +162,336 @@ def run_task(task: PushTask, on_trial=None) -> dict:
     return out
 
 
+def evenly_spaced(count: int) -> tuple[float, ...]:
+    """``count`` directions every 360/count deg, starting at 0 deg (forward)."""
+    return tuple(i * 360.0 / count for i in range(count))
+
+
+def parse_directions(text: str) -> tuple[float, ...]:
+    """--directions: an integer N (N evenly spaced directions from 0 deg) or comma-separated angles
+    in [0, 360) deg (one angle: ``90,`` or ``90.0``). Raises argparse.ArgumentTypeError."""
+    if re.fullmatch(r"\s*\d+\s*", text):
+        count = int(text)
+        if not 1 <= count <= MAX_DIRECTIONS:
+            raise argparse.ArgumentTypeError(f"a count of directions must be 1 to {MAX_DIRECTIONS}, got {count} "
+                                             f"(one angle: --directions {count}.0)")
+        return evenly_spaced(count)
+    try:
+        angles = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a count (e.g. 16) or comma-separated angles in degrees "
+                                         f"(e.g. 0,90,180,270), got {text!r}")
+    if not angles or not all(math.isfinite(a) and 0 <= a < 360 for a in angles):
+        raise argparse.ArgumentTypeError(f"angles must be finite and in [0, 360) degrees, got {text!r}")
+    if len(set(angles)) < len(angles):
+        raise argparse.ArgumentTypeError(f"angles must not repeat, got {text!r}")
+    return angles
+
+
+def parse_refine_deg(text: str) -> float:
+    """--refine-deg: 0 (grid only) or the final bracket width in [MIN_REFINE_DEG, 360) deg."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of degrees (e.g. 5), got {text!r}")
+    if value != 0 and not (math.isfinite(value) and MIN_REFINE_DEG <= value < 360):
+        raise argparse.ArgumentTypeError(f"must be 0 (grid only) or an angle in [{MIN_REFINE_DEG:g}, 360) degrees, "
+                                         f"got {text!r}")
+    return value
+
+
+def norm_deg(angle_deg: float) -> float:
+    """The angle in [0, 360), rounded to ANGLE_DECIMALS."""
+    out = round(angle_deg % 360.0, ANGLE_DECIMALS)
+    return 0.0 if out >= 360.0 else out
+
+
+def golden_probe(lo_deg: float, mid_deg: float, hi_deg: float) -> float:
+    """The next angle of the search: GOLDEN of the way from mid into the larger part of
+    [lo, hi] (the upper part when both are equal)."""
+    if hi_deg - mid_deg >= mid_deg - lo_deg:
+        return mid_deg + GOLDEN * (hi_deg - mid_deg)
+    return mid_deg - GOLDEN * (mid_deg - lo_deg)
+
+
+def golden_update(lo_deg: float, mid_deg: float, hi_deg: float, probe_deg: float,
+                  weaker: bool) -> tuple[float, float, float]:
+    """The bracket after a probe: around the probe if it is weaker than mid, else cut at the probe."""
+    if weaker:
+        return (mid_deg, probe_deg, hi_deg) if probe_deg > mid_deg else (lo_deg, probe_deg, mid_deg)
+    return (lo_deg, mid_deg, probe_deg) if probe_deg > mid_deg else (probe_deg, mid_deg, hi_deg)
+
+
+@dataclass(frozen=True)
+class AngleSearch:
+    evaluated: tuple[tuple[float, float], ...]
+    """(angle in [0, 360) deg, threshold N) of each angle the search evaluated, in order."""
+    bracket_deg: tuple[float, float, float]
+    """The final (lo, weakest, hi), unwrapped (lo may be below 0, hi above 360)."""
+    weakest_deg: float
+    """The weakest angle found, in [0, 360)."""
+    weakest_force_n: float
+
+
+def search_weakest_angle(threshold: Callable[[float], float], lo_deg: float, mid_deg: float, hi_deg: float,
+                         mid_force_n: float, width_deg: float) -> AngleSearch:
+    """Golden-section search for the angle of the smallest ``threshold(angle)`` inside [lo, hi],
+    where ``mid_force_n = threshold(mid)`` is no larger than the thresholds at lo and hi (the
+    weakest grid direction and its two neighbours); stops when hi - lo <= width_deg.
+    ``threshold`` gets angles in [0, 360) rounded to ANGLE_DECIMALS; a probe replaces mid only
+    when strictly weaker, so the result is deterministic and never above ``mid_force_n``."""
+    if not lo_deg < mid_deg < hi_deg:
+        raise ValueError(f"need lo < mid < hi, got {lo_deg}, {mid_deg}, {hi_deg}")
+    if not (math.isfinite(width_deg) and width_deg > 0):
+        raise ValueError(f"width_deg must be finite and positive, got {width_deg}")
+    lo, mid, hi, weakest = lo_deg, mid_deg, hi_deg, mid_force_n
+    seen: dict[float, float] = {}
+    while hi - lo > width_deg:
+        probe = round(golden_probe(lo, mid, hi), ANGLE_DECIMALS)
+        if not lo < probe < hi or probe == mid:  # the bracket is down to the angle rounding
+            break
+        angle = norm_deg(probe)
+        if angle not in seen:
+            seen[angle] = threshold(angle)
+        force = seen[angle]
+        lo, mid, hi = golden_update(lo, mid, hi, probe, force < weakest)
+        weakest = min(weakest, force)
+    return AngleSearch(tuple(seen.items()), (lo, mid, hi), norm_deg(mid), weakest)
+
+
+def search_evaluations_bound(lo_deg: float, mid_deg: float, hi_deg: float, width_deg: float) -> int:
+    """Most threshold evaluations :func:`search_weakest_angle` can need for this bracket,
+    over every outcome of its comparisons (the progress bar's budget)."""
+    @lru_cache(maxsize=None)
+    def worst(below: float, above: float) -> int:
+        if below + above <= width_deg:
+            return 0
+        probe = golden_probe(0.0, below, below + above)
+        return 1 + max(worst(round(m - lo, 9), round(hi - m, 9))
+                       for lo, m, hi in (golden_update(0.0, below, below + above, probe, w) for w in (True, False)))
+
+    return worst(round(mid_deg - lo_deg, 9), round(hi_deg - mid_deg, 9))
+
+
+def grid_bracket(directions_deg, weakest_deg: float) -> tuple[float, float]:
+    """The weakest grid direction's two neighbours (lo < weakest < hi, unwrapped around the
+    circle); half a turn either side for a grid of one direction."""
+    dirs = sorted(directions_deg)
+    if len(dirs) == 1:
+        return weakest_deg - 180.0, weakest_deg + 180.0
+    i = dirs.index(weakest_deg)
+    lo = dirs[i - 1] - (360.0 if i == 0 else 0.0)
+    hi = dirs[(i + 1) % len(dirs)] + (360.0 if i == len(dirs) - 1 else 0.0)
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class RefineTask:
+    """The angle search of one (controller, duration) around its weakest grid direction."""
+    grid: PushTask
+    """The grid task of the weaker lift-off moment: controller, moment and every bisection setting."""
+    lo_deg: float
+    mid_deg: float
+    hi_deg: float
+    mid_force_n: float
+    """The grid's weakest threshold (at mid_deg, grid.moment)."""
+    refine_deg: float
+
+    @property
+    def key(self) -> str:
+        return digest({"refine": asdict(self)})
+
+    @property
+    def settings_key(self) -> str:
+        return refine_settings_key(self.grid.settings_key, self.refine_deg)
+
+
+def refine_settings_key(grid_settings_key: str, refine_deg: float) -> str:
+    return digest({"grid": grid_settings_key, "refine_deg": refine_deg})
+
+
+def run_refine_task(task: RefineTask, on_trial=None) -> dict:
+    """The angle search of one refinement; each angle's threshold by :func:`bisect` from one
+    snapshot of the moment; errors become a record. ``thresholds_n`` keeps every angle, in order."""
+    out = {"kind": "refine", "task": asdict(task), "key": task.key, "settings_key": task.settings_key,
+           "controller": task.grid.controller, "fingerprint": task.grid.fingerprint, "moment": task.grid.moment,
+           "thresholds_n": {}, "trials": 0, "error": None}
+    snapshot = None  # taken at the first angle (none when the bracket is already narrow enough)
+    try:
+        def threshold(angle_deg: float) -> float:
+            nonlocal snapshot
+            if snapshot is None:
+                snapshot = take_snapshot(task.grid)
+                out["push_time_s"] = snapshot.step * _config(task.grid).timestep_s
+            force, trials = bisect(task.grid, snapshot, angle_deg, on_trial)
+            out["thresholds_n"][str(angle_deg)] = force
+            out["trials"] += trials
+            return force
+
+        found = search_weakest_angle(threshold, task.lo_deg, task.mid_deg, task.hi_deg, task.mid_force_n,
+                                     task.refine_deg)
+        out["bracket_deg"] = list(found.bracket_deg)
+    except Exception as exc:
+        out["error"] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+def run_any(task, on_trial=None) -> dict:
+    """:func:`run_refine_task` or :func:`run_task`, by the task's type (one entry point for the executors)."""
+    return run_refine_task(task, on_trial) if isinstance(task, RefineTask) else run_task(task, on_trial)
+
+
+def trial_budget(task) -> int:
+    """Upper bound of a task's bisection trials."""
+    if isinstance(task, RefineTask):
+        return max_trials(task.grid) * search_evaluations_bound(task.lo_deg, task.mid_deg, task.hi_deg,
+                                                                task.refine_deg)
+    return max_trials(task) * len(task.directions_deg)
+
+
+def weakest_point(points) -> tuple[float, str, float] | None:
+    """The (direction, moment, force) of the smallest force among such points (a None force: not
+    run); ties go to the smaller direction, then to the moment first in MOMENTS."""
+    found = [(force, direction, MOMENTS.index(moment), moment) for direction, moment, force in points
+             if force is not None]
+    if not found:
+        return None
+    force, direction, _, moment = min(found)
+    return direction, moment, force
+
+
+def grid_task_of(record: dict) -> PushTask:
+    """The :class:`PushTask` of a stored grid record."""
+    return PushTask(**{**record["task"], "directions_deg": tuple(record["task"]["directions_deg"])})
+
+
+def plan_refinements(tasks: list[PushTask], records: dict[str, dict], refine_deg: float) -> list[RefineTask]:
+    """One refinement per (controller, duration) whose grid tasks (both moments) all finished
+    without error, around its weakest grid direction at the weaker moment."""
+    groups: dict[tuple, dict[str, PushTask]] = {}
+    for t in tasks:
+        groups.setdefault((t.controller, t.duration_s), {})[t.moment] = t
+    out = []
+    for by_moment in groups.values():
+        done = {m: records.get(t.key) for m, t in by_moment.items()}
+        if set(done) != set(MOMENTS) or any(r is None or r.get("error") for r in done.values()):
+            continue
+        weakest = weakest_point((float(d), m, r["thresholds_n"].get(str(d)))
+                                for m, r in done.items() for d in by_moment[m].directions_deg)
+        if weakest is None:
+            continue
+        direction, moment, force = weakest
+        lo, hi = grid_bracket(by_moment[moment].directions_deg, direction)
+        out.append(RefineTask(by_moment[moment], lo, direction, hi, force, refine_deg))
+    return out
+
+
 def summarize(task_results: list[dict]) -> list[dict]:
-    """Rows per (controller, duration, direction): per-moment thresholds and their minimum."""
+    """Rows per (controller, duration, direction, source): per-moment thresholds and their minimum;
+    source "grid" (both moments), or "refine" (an angle of the search, its one moment). A grid
+    row's ``mirror_diff_n`` is its left lift-off threshold minus the right lift-off threshold at
+    the mirrored direction (-a), where that direction is in the grid."""
     rows: dict[tuple, dict] = {}
+
+    def row_of(t: dict, direction: float, source: str) -> dict:
+        label = split_label(t["controller"])[0]  # LABEL=CHECKPOINT: the label names it
+        key = (label, t["duration_s"], direction, source)
+        return rows.setdefault(key, {"controller": label, "duration_s": t["duration_s"],
+                                     "direction_deg": direction, "source": source, "errors": []})
+
     for r in task_results:
+        if r.get("kind") == "refine":
+            t = r["task"]["grid"]
+            for direction, value in r["thresholds_n"].items():
+                row = row_of(t, float(direction), "refine")
+                row[f"threshold_{t['moment']}_n"] = value
+                if r["error"]:
+                    row["errors"].append(r["error"])
+            continue
         t = r["task"]
         for direction in t["directions_deg"]:
-            key = (t["controller"], t["duration_s"], direction)
-            row = rows.setdefault(key, {"controller": t["controller"], "duration_s": t["duration_s"],
-                                        "direction_deg": direction, "errors": []})
-            value = r["thresholds_n"].get(str(direction))
-            row[f"threshold_{t['moment']}_n"] = value
+            row = row_of(t, direction, "grid")
+            row[f"threshold_{t['moment']}_n"] = r["thresholds_n"].get(str(direction))
             if r["error"]:
                 row["errors"].append(r["error"])
+    for row in rows.values():  # a moment not (yet) run
+        for m in MOMENTS:
+            row.setdefault(f"threshold_{m}_n", None)
+    grid = {(r["controller"], r["duration_s"], round(float(r["direction_deg"]), 6)): r
+            for r in rows.values() if r["source"] == "grid"}
     out = []
     for row in rows.values():
-        values = [row.get(f"threshold_{m}_n") for m in MOMENTS]
+        values = [row[f"threshold_{m}_n"] for m in MOMENTS]
         row["threshold_n"] = min(v for v in values if v is not None) if any(v is not None for v in values) else None
         row["impulse_ns"] = None if row["threshold_n"] is None else row["threshold_n"] * row["duration_s"]
+        row["mirror_diff_n"] = None
+        if row["source"] == "grid":
+            mirror = grid.get((row["controller"], row["duration_s"], round(-float(row["direction_deg"]) % 360.0, 6)))
+            left = row["threshold_liftoff_left_n"]
+            right = None if mirror is None else mirror["threshold_liftoff_right_n"]
+            if left is not None and right is not None:
+                row["mirror_diff_n"] = left - right
         row["errors"] = "; ".join(row["errors"])
         out.append(row)
-    return sorted(out, key=lambda r: (r["controller"], r["duration_s"], r["direction_deg"]))
+    return sorted(out, key=lambda r: (r["controller"], r["duration_s"], r["direction_deg"], r["source"]))
 
 
-def write_outputs(out: Path, task_results: list[dict]) -> list[dict]:
+def weakest_summary(rows: list[dict]) -> list[dict]:
+    """Per (controller, duration): the weakest direction over every evaluated angle and moment
+    (grid and refinement), the grid's own weakest, and the largest mirror difference."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["controller"], r["duration_s"]), []).append(r)
+    out = []
+    for (ctrl, dur), sel in sorted(groups.items()):
+        def weakest_of(source_rows):
+            return weakest_point((r["direction_deg"], m, r[f"threshold_{m}_n"]) for r in source_rows for m in MOMENTS)
+
+        grid_rows = [r for r in sel if r["source"] == "grid"]
+        found, on_grid = weakest_of(sel), weakest_of(grid_rows)
+        mirrored = [r for r in grid_rows if r["mirror_diff_n"] is not None]
+        widest = max(mirrored, key=lambda r: (abs(r["mirror_diff_n"]), -r["direction_deg"]), default=None)
+        out.append({
+            "controller": ctrl, "duration_s": dur,
+            "weakest_direction_deg": found and found[0],
+            "weakest_liftoff": found and found[1].removeprefix("liftoff_"),
+            "weakest_force_n": found and found[2],
+            "weakest_impulse_ns": found and found[2] * dur,
+            "grid_weakest_direction_deg": on_grid and on_grid[0],
+            "grid_weakest_liftoff": on_grid and on_grid[1].removeprefix("liftoff_"),
+            "grid_weakest_force_n": on_grid and on_grid[2],
+            "refined_angles": len(sel) - len(grid_rows),
+            "mirror_max_abs_diff_n": None if widest is None else abs(widest["mirror_diff_n"]),
+            "mirror_max_at_deg": None if widest is None else widest["direction_deg"],
+            "mirror_pairs": len(mirrored),
+        })
+    return out
+
+
+SUMMARY_FIELDS = ("weakest_direction_deg", "weakest_liftoff", "weakest_force_n", "mirror_max_abs_diff_n")
+"""Per-(controller, duration) fields repeated on each of its push.csv rows."""
+
+
+def write_outputs(out: Path, task_results: list[dict], refine_deg: float = 0.0) -> tuple[list[dict], list[dict]]:
     rows = summarize(task_results)
+    weakest = weakest_summary(rows)
     write_json_atomic(out / "push.json", {"survival": f"no fall within {SURVIVAL_S:g} s after the push ends",
-                                          "tasks": task_results, "thresholds": rows})
+                                          "refine_deg": refine_deg, "tasks": task_results, "thresholds": rows,
+                                          "weakest": weakest})
     fields = ["controller", "duration_s", "direction_deg", "threshold_n", "impulse_ns",
-              *[f"threshold_{m}_n" for m in MOMENTS], "errors"]
+              *[f"threshold_{m}_n" for m in MOMENTS], "source", "mirror_diff_n", *SUMMARY_FIELDS, "errors"]
+    per_group = {(w["controller"], w["duration_s"]): w for w in weakest}
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=fields)
+    w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
     w.writeheader()
-    w.writerows(rows)
+    w.writerows({**r, **{f: per_group[(r["controller"], r["duration_s"])][f] for f in SUMMARY_FIELDS}} for r in rows)
     write_text_atomic(out / "push.csv", buf.getvalue())
-    return rows
+    return rows, weakest
 
 
-def polar_plot(rows: list[dict], duration_s: float, path: Path, max_force_n: float) -> Path:
+def polar_plot(rows: list[dict], duration_s: float, path: Path, max_force_n: float, weakest=()) -> Path:
+    """Grid thresholds per controller (line), refined angles (dots) and the weakest direction
+    (star, labelled) of each controller in ``weakest`` (:func:`weakest_summary`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -191,34 +501,49 @@ def polar_plot(rows: list[dict], duration_s: float, path: Path, max_force_n: flo
     fig = plt.figure(figsize=(5.5, 5.5))
     ax = fig.add_subplot(projection="polar")
     largest = 0.0
+    marks = {(w["controller"], w["duration_s"]): w for w in weakest}
     for ctrl in sorted({r["controller"] for r in rows}):
-        sel = sorted((r for r in rows if r["controller"] == ctrl and r["duration_s"] == duration_s),
-                     key=lambda r: r["direction_deg"])
+        mine = [r for r in rows if r["controller"] == ctrl and r["duration_s"] == duration_s]
+        sel = sorted((r for r in mine if r["source"] == "grid"), key=lambda r: r["direction_deg"])
         if not sel:
             continue
         angles = np.radians([r["direction_deg"] for r in sel] + [sel[0]["direction_deg"]])
         forces = [r["threshold_n"] or 0.0 for r in sel] + [sel[0]["threshold_n"] or 0.0]
-        ax.plot(angles, forces, marker="o", label=ctrl)
+        (line,) = ax.plot(angles, forces, marker="o", label=ctrl)
         largest = max(largest, *forces)
+        refined = [r for r in mine if r["source"] == "refine" and r["threshold_n"] is not None]
+        if refined:
+            ax.plot(np.radians([r["direction_deg"] for r in refined]), [r["threshold_n"] for r in refined],
+                    linestyle="none", marker=".", color=line.get_color())
+        w = marks.get((ctrl, duration_s))
+        if w and w["weakest_force_n"] is not None:
+            ax.plot([math.radians(w["weakest_direction_deg"])], [w["weakest_force_n"]], linestyle="none",
+                    marker="*", markersize=14, markeredgecolor="black", color=line.get_color(),
+                    label=f"{ctrl} weakest: {w['weakest_direction_deg']:g}°, {w['weakest_liftoff']} lift-off, "
+                          f"{w['weakest_force_n']:g} N")
     ax.set_theta_zero_location("N")  # 0 deg = forward, counter-clockwise
     ax.set_rlim(0, min(max_force_n, 1.15 * largest) if largest > 0 else max_force_n)  # readable for small pushes
     ax.set_title(f"largest survived push [N], {duration_s:g} s pushes (impulse [N s] = N x {duration_s:g})\n"
-                 "0° = forward, counter-clockwise; survival: no fall for 3 s after the push", fontsize=9)
-    ax.legend(loc="lower left", bbox_to_anchor=(-0.15, -0.15), fontsize=8)
+                 f"0° = forward, counter-clockwise; survival: no fall for {SURVIVAL_S:g} s after the push\n"
+                 "star: weakest direction; dots: angles of the refinement", fontsize=9)
+    ax.legend(loc="lower left", bbox_to_anchor=(-0.15, -0.2), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def execute(tasks: list[PushTask], *, executor: str, jobs: int, ray_address: str | None, on_result) -> None:
-    """Run the tasks; the bar counts bisection trials (a task's unused budget is added when it
-    ends), so that its ETA follows the work, not the few tasks."""
-    budget = {t.key: max_trials(t) * len(t.directions_deg) for t in tasks}
-    bar = tqdm(total=sum(budget.values()), desc="push sweep", unit="trial")
+def execute(tasks: list, *, executor: str, jobs: int, ray_address: str | None, on_result,
+            desc: str = "push sweep") -> None:
+    """Run the tasks (grid or refinement); the bar counts bisection trials (a task's unused budget
+    is added when it ends), so that its ETA follows the work, not the few tasks."""
+    if not tasks:
+        return
+    budget = {t.key: trial_budget(t) for t in tasks}
+    bar = tqdm(total=sum(budget.values()), desc=desc, unit="trial")
 
     def finished(result: dict, trials_ticked: int) -> None:
-        bar.update(budget[result["key"]] - trials_ticked)
+        bar.update(max(0, budget[result["key"]] - trials_ticked))
         on_result(result)
 
     if executor == "ray":
@@ -227,7 +552,7 @@ def execute(tasks: list[PushTask], *, executor: str, jobs: int, ray_address: str
         except ImportError:
             raise SystemExit("error: --executor ray needs Ray: pip install 'bruce-eco[ray]' (or pip install ray)")
         ray.init(address=ray_address, ignore_reinit_error=True)
-        remote = ray.remote(run_task)
+        remote = ray.remote(run_any)
         pending = {remote.remote(t): t for t in tasks}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
@@ -236,7 +561,7 @@ def execute(tasks: list[PushTask], *, executor: str, jobs: int, ray_address: str
                 finished(ray.get(ref), 0)
     elif jobs <= 1:
         for t in tasks:
-            result = run_task(t, bar.update)
+            result = run_any(t, bar.update)
             finished(result, min(result["trials"], budget[t.key]))
     else:
         import queue
@@ -255,13 +580,48 @@ def execute(tasks: list[PushTask], *, executor: str, jobs: int, ray_address: str
         reader = threading.Thread(target=drain, daemon=True)
         reader.start()
         with ProcessPoolExecutor(max_workers=jobs, mp_context=worker_context()) as pool:
-            for fut in as_completed([pool.submit(run_task, t, partial(progress.put, 1)) for t in tasks]):
+            for fut in as_completed([pool.submit(run_any, t, partial(progress.put, 1)) for t in tasks]):
                 result = fut.result()
                 finished(result, min(result["trials"], budget[result["key"]]))
         stop.set()
         reader.join()
         manager.shutdown()
     bar.close()
+
+
+def _cell(value, fmt: str = ">6.0f") -> str:
+    return f"{'-':>6}" if value is None else f"{value:{fmt}}"
+
+
+def print_table(rows: list[dict], weakest: list[dict], names, durations, directions) -> None:
+    """Grid thresholds per controller and duration with the weakest direction; under each, the
+    mirror differences left(a) - right(-a) per direction and their largest magnitude."""
+    print(f"{'controller':<10} {'dur[s]':>6} " + " ".join(f"{f'{a:g}°':>6}" for a in directions)
+          + "   weakest (direction, lift-off, N)   [threshold N; mirror row: left(a) - right(-a) N]")
+    by_group = {(w["controller"], w["duration_s"]): w for w in weakest}
+    for c in names:
+        for d in durations:
+            sel = {r["direction_deg"]: r for r in rows
+                   if r["controller"] == c and r["duration_s"] == d and r["source"] == "grid"}
+            w = by_group.get((c, d))
+            found = ("-" if w is None or w["weakest_force_n"] is None else
+                     f"{w['weakest_direction_deg']:g}° {w['weakest_liftoff']} {w['weakest_force_n']:g}")
+            cells = " ".join(_cell(sel[a]["threshold_n"] if a in sel else None) for a in directions)
+            print(f"{c:<10} {d:>6g} {cells}   {found}")
+            mirror = " ".join(_cell(sel[a]["mirror_diff_n"] if a in sel else None, ">+6.0f") for a in directions)
+            largest = "-" if w is None or w["mirror_max_abs_diff_n"] is None else f"{w['mirror_max_abs_diff_n']:g}"
+            print(f"{'  mirror':<10} {'':>6} {mirror}   max |diff| {largest}")
+    for w in weakest:
+        if w["weakest_force_n"] is None:
+            continue
+        refined = (f"{w['refined_angles']} refined angles" if w["refined_angles"] else "grid only")
+        mirror = ("no mirrored pairs in the grid" if w["mirror_max_abs_diff_n"] is None else
+                  f"largest |left(a) - right(-a)| = {w['mirror_max_abs_diff_n']:g} N at a = "
+                  f"{w['mirror_max_at_deg']:g}° over {w['mirror_pairs']} directions")
+        print(f"{w['controller']} {w['duration_s']:g} s: weakest {w['weakest_direction_deg']:g}° at "
+              f"{w['weakest_liftoff']} lift-off, {w['weakest_force_n']:g} N ({w['weakest_impulse_ns']:g} N s); grid "
+              f"{w['grid_weakest_direction_deg']:g}° {w['grid_weakest_liftoff']} {w['grid_weakest_force_n']:g} N, "
+              f"{refined}; mirror check: {mirror}")
 
 
 def main(argv=None) -> int:
@@ -276,7 +636,13 @@ def main(argv=None) -> int:
     p.add_argument("--max-force", type=float, default=300.0, help="upper end of the bisection [N]")
     p.add_argument("--resolution", type=float, default=1.0, help="bisection resolution [N]")
     p.add_argument("--warmup", type=float, default=2.0, help="walk this long before the push moment [s]")
-    p.add_argument("--directions", default=",".join(map(str, DIRECTIONS_DEG)), help="degrees, comma-separated")
+    p.add_argument("--directions", default="8",
+                   help="push directions (0° = forward, counter-clockwise): an integer N = N evenly spaced from 0° "
+                        "(16 = every 22.5°), or comma-separated angles in [0, 360) [deg] (one angle: 90.0)")
+    p.add_argument("--refine-deg", default="0",
+                   help="after the grid, search in angle between the weakest grid direction's two neighbours (at its "
+                        f"weaker lift-off foot) until the bracket is this wide [deg], at least {MIN_REFINE_DEG:g}; "
+                        "0 = grid only")
     p.add_argument("--seed", type=int, default=0, help="seed of the walking episode before the push")
     p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
     p.add_argument("--executor", choices=("local", "ray"), default="local", help="local process pool or a Ray cluster")
@@ -293,14 +659,19 @@ def main(argv=None) -> int:
     except UsageError as exc:
         return fail(str(exc))
     try:
+        directions = parse_directions(args.directions)
+    except argparse.ArgumentTypeError as exc:
+        return fail(f"--directions: {exc}")
+    try:
+        args.refine_deg = parse_refine_deg(args.refine_deg)
+    except argparse.ArgumentTypeError as exc:
+        return fail(f"--refine-deg: {exc}")
+    try:
         durations = [float(x) for x in args.durations.split(",") if x.strip()]
-        directions = tuple(float(x) for x in args.directions.split(",") if x.strip())
     except ValueError:
-        return fail("--durations and --directions must be comma-separated numbers (e.g. --durations 0.1,0.2)")
+        return fail("--durations must be comma-separated numbers (e.g. --durations 0.1,0.2)")
     if not durations or not all(math.isfinite(d) and 0 < d <= 5.0 for d in durations):
         return fail(f"--durations must be finite push lengths in (0, 5] s, got {args.durations!r}")
-    if not directions or not all(math.isfinite(a) and 0 <= a < 360 for a in directions):
-        return fail(f"--directions must be finite angles in [0, 360) degrees, got {args.directions!r}")
     if not all(math.isfinite(v) and v > 0 for v in (args.max_force, args.resolution)) or args.resolution > args.max_force:
         return fail(f"--max-force and --resolution must be finite, positive and resolution <= max-force, "
                     f"got {args.max_force} and {args.resolution}")
@@ -322,33 +693,47 @@ def main(argv=None) -> int:
     if len(todo) < len(tasks):
         print(f"resuming: {len(tasks) - len(todo)} of {len(tasks)} tasks already in {out}", file=sys.stderr)
     settings = tasks[0].settings_key
+    refine_settings = refine_settings_key(settings, args.refine_deg) if args.refine_deg else None
     current = current_fingerprints(stored, fingerprints)
-    other = [r for r in stored.values() if r.get("settings_key") != settings]
+    other = [r for r in stored.values() if r.get("settings_key") not in (settings, refine_settings)]
     if other:
         print(f"note: {len(other)} tasks in {out}/tasks were made with other settings (speed, directions, force "
-              f"range, warm-up, seed); kept on disk, left out of push.json", file=sys.stderr)
+              f"range, warm-up, seed, refinement); kept on disk, left out of push.json", file=sys.stderr)
+    refine_keys: list[str] = []  # the refinements planned from this grid (none before it is done)
 
     def matching() -> list[dict]:
-        return summary_records(stored, settings, current)
+        grid = [r for r in summary_records(stored, settings, current) if r.get("kind") != "refine"]
+        return grid + [stored[k] for k in refine_keys if k in stored]
 
     def on_result(r: dict) -> None:
         if r["error"] is None:  # failed tasks are reported, and tried again by the next run
             write_json_atomic(out / "tasks" / f"{r['key']}.json", r)
         stored[r["key"]] = r
-        write_outputs(out, matching())
+        write_outputs(out, matching(), args.refine_deg)
 
     execute(todo, executor=args.executor, jobs=args.jobs, ray_address=args.ray_address, on_result=on_result)
+    if args.refine_deg:
+        grid_tasks = {t.key: t for t in map(grid_task_of, matching())}  # stored controllers too, as in push.json
+        grid_tasks.update((t.key, t) for t in tasks)
+        planned = plan_refinements(list(grid_tasks.values()), stored, args.refine_deg)
+        refine_keys.extend(t.key for t in planned)
+        refinements = [t for t in planned if t.grid.controller in names and t.grid.duration_s in durations]
+        todo = [t for t in refinements if t.key not in stored]
+        if len(todo) < len(refinements):
+            print(f"resuming: {len(refinements) - len(todo)} of {len(refinements)} refinements already in {out}",
+                  file=sys.stderr)
+        if len(refinements) < len(names) * len(durations):
+            print(f"note: {len(names) * len(durations) - len(refinements)} (controller, duration) left unrefined: "
+                  f"a grid task failed", file=sys.stderr)
+        execute(todo, executor=args.executor, jobs=args.jobs, ray_address=args.ray_address, on_result=on_result,
+                desc="refine")
     results = matching()
-    rows = write_outputs(out, results)
+    rows, weakest = write_outputs(out, results, args.refine_deg)
     for d in durations:
-        polar_plot(rows, d, out / f"push_polar_{d:g}s.png", args.max_force)
-    print(f"{'controller':<10} {'dur[s]':>6} " + " ".join(f"{f'{a:g}°':>6}" for a in directions) + "   (threshold N)")
-    for c in names:
-        for d in durations:
-            sel = {r["direction_deg"]: r for r in rows if r["controller"] == c and r["duration_s"] == d}
-            cells = " ".join(f"{sel[a]['threshold_n']:>6.0f}" if sel.get(a) and sel[a]["threshold_n"] is not None
-                             else f"{'-':>6}" for a in directions)
-            print(f"{c:<10} {d:>6g} {cells}")
+        polar_plot(rows, d, out / f"push_polar_{d:g}s.png", args.max_force, weakest)
+    labels = [split_label(n)[0] for n in names]
+    print_table(rows, [w for w in weakest if w["controller"] in labels and w["duration_s"] in durations],
+                labels, durations, directions)
     for r in results:
         if r["error"]:
             print(f"failed: {r['key']}: {r['error']}", file=sys.stderr)

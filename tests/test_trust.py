@@ -18,7 +18,7 @@ BASE = ["--controllers", "stand", "--speeds", "0.1", "--runs", "2", "--duration"
 
 
 def summary(out: Path) -> list[dict]:
-    return json.loads((out / "summary.json").read_text())
+    return json.loads((out / "summary.json").read_text())["runs"]
 
 
 def snapshot(folder: Path) -> dict:
@@ -95,7 +95,7 @@ def test_push_sweep_rerun_with_new_directions_measures_them(tmp_path, capsys):
 
     common = ["--controllers", "tap_test", "--speed", "0.0", "--durations", "0.1", "--max-force", "8",
               "--resolution", "4", "--warmup", "0.5", "--jobs", "1", "--out", str(out)]
-    assert push.main([*common, "--directions", "0"]) == 0
+    assert push.main([*common, "--directions", "0.0"]) == 0
     capsys.readouterr()
     assert push.main([*common, "--directions", "22.5,90"]) == 0
     captured = capsys.readouterr()
