@@ -4,8 +4,9 @@ A controller is named by one of: a built-in name (:data:`BUILTINS`, ``name -> "m
 of its factory, imported on first use so that start-up stays light); the name of a folder of
 learned checkpoints under ``controllers/eco_policy/checkpoints/`` (found once, at import);
 ``package.module:Factory`` (a user's controller class, nothing to register); or
-``NAME=CHECKPOINT`` (a learned controller on another checkpoint file). ``register`` adds a
-factory at run time (tests, notebooks).
+``LABEL=CHECKPOINT``: the learned controller in a checkpoint file, under any label (its kind,
+``ppo`` / ``eco`` / ``student`` ..., is read from the file: :func:`checkpoint_kind`).
+``register`` adds a factory at run time (tests, notebooks).
 """
 
 from __future__ import annotations
@@ -63,19 +64,39 @@ def available() -> list[str]:
     return sorted(set(_FACTORIES) | set(BUILTINS) | LEARNED)
 
 
+def split_label(name: str) -> tuple[str, str | None]:
+    """``"LABEL=CHECKPOINT"`` -> (label, checkpoint path); any other name -> (name, None).
+    The label is what tables and figures show."""
+    if "=" not in name:
+        return name, None
+    label, path = name.split("=", 1)
+    return label.strip(), path.strip()
+
+
+def checkpoint_kind(path: str | Path) -> str:
+    """The kind of learned controller a checkpoint file holds, read from the file: "student"
+    for a policy distilled by imitation, otherwise its training algorithm ("ppo", "eco", ...).
+    A missing or foreign file raises ``CheckpointError``."""
+    from controllers.eco_policy.policy import load_checkpoint
+
+    _, cfg = load_checkpoint(path)
+    return "student" if cfg.get("imitation") else str(cfg["algo"]["algo"])
+
+
 def is_known(name: str) -> bool:
     """A registered name, "package.module:Factory" naming a user's controller class, or
-    "NAME=CHECKPOINT" (a learned controller on another checkpoint file)."""
+    "LABEL=CHECKPOINT" (any non-empty label and path)."""
     if "=" in name:
-        base, path = name.split("=", 1)
-        return bool(path) and is_known(base)
+        return all(split_label(name))
     return name in available() or (":" in name and all(name.split(":", 1)))
 
 
 def make(name: str, **kwargs) -> Controller:
-    if "=" in name:  # e.g. "ppo=runs/ppo/checkpoint.pt"
-        base, path = name.split("=", 1)
-        return make(base, checkpoint=path, **kwargs)
+    if "=" in name:  # e.g. "a=runs/eco/checkpoint.pt": the checkpoint's own kind, named by the label
+        label, path = split_label(name)
+        controller = _attr(LEARNED_FACTORY)(checkpoint_kind(path))(checkpoint=path, **kwargs)
+        controller.name = label
+        return controller
     if name in _FACTORIES:
         return _FACTORIES[name](**kwargs)
     if name in BUILTINS:
@@ -100,8 +121,14 @@ def resolve(name: str, **kwargs) -> Controller:
     not import, something that is not a controller, a missing or corrupt checkpoint) becomes
     one :class:`ControllerError` line. Shared by compare, push and view."""
     if not is_known(name):
+        if "=" in name:
+            raise ControllerError(f"{name!r} needs a label and a checkpoint path: LABEL=PATH/checkpoint.pt")
         raise ControllerError(f"unknown controller {name!r}; available: {', '.join(available())} "
-                              "(or package.module:Factory)")
+                              "(or package.module:Factory, or LABEL=CHECKPOINT)")
+    label, path = split_label(name)
+    if path is not None and not Path(path).is_file():
+        what = "is a folder; give the checkpoint.pt file" if Path(path).is_dir() else "does not exist"
+        raise ControllerError(f"checkpoint {path} of {label!r} {what}")
     try:
         controller = make(name, **kwargs)
     except UnknownControllerError as exc:

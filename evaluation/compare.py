@@ -2,15 +2,25 @@
 
     python -m evaluation.compare --controllers stand,zero --speeds 0.0 --runs 2 --duration 5
 
-Each (controller, speed, run) is one harness episode; run r uses seed ``seed + r`` (it
-perturbs the initial joint angles). Metrics are measured after ``--warmup`` seconds.
+Each (controller, speed, run) is one harness episode; run r uses seed ``seed + r``. Under
+``--condition varied`` (the default) the seed draws the run's schedule of small pushes
+(:class:`evaluation.trials.VariedCondition`, the same for every controller) and its initial
+joint noise; under ``nominal`` only the initial joint angles differ. Metrics are measured
+after ``--warmup`` seconds; per controller and speed: mean, std and the 95 % t-interval of
+the mean, and Welch's t-test of power and speed between controllers (:func:`ci95_half_width`,
+:func:`welch_test`).
+
+A controller is a name (``mpc``, ``eco``, ``package.module:Factory``) or ``LABEL=CHECKPOINT``:
+any label for the learned controller in a checkpoint file (its kind is read from the file);
+tables and figures show the label.
 
 Every finished trial is written atomically to ``--out``/trials/<key>.json, its key a digest
 of everything that changes its result (controller, its options and checkpoint hashes, the
-model file, command, duration, warm-up, seed). Re-running with the same ``--out`` runs only
-the trials whose key is not there. summary.json, summary.csv and report.md are rebuilt from
-all trials in the folder made with the request's settings (any controller or speed, with
-its current checkpoint); trials made with other settings stay on disk, out of the summary.
+model file, command, duration, warm-up, seed, condition and its pushes). Re-running with the
+same ``--out`` runs only the trials whose key is not there. summary.json, summary.csv,
+stats.csv and report.md are rebuilt from all trials in the folder made with the
+request's settings (any controller or speed, with its current checkpoint); trials made with
+other settings stay on disk, out of the summary.
 """
 
 from __future__ import annotations
@@ -22,27 +32,46 @@ import math
 import os
 import re
 import sys
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from controllers import registry
 from evaluation.trials import (
-    TrialSpec, clean_floats, controller_fingerprint, default_jobs, load_records, run_trials, write_json_atomic,
-    write_text_atomic,
+    CONDITIONS, TrialSpec, VariedCondition, clean_floats, controller_fingerprint, default_jobs, load_records,
+    run_trials, write_json_atomic, write_text_atomic,
 )
 
 SUMMARY_FIELDS = (
     "controller", "speed_cmd_mps", "run", "seed", "fell", "duration_s", "speed_mean_mps", "speed_error_mps",
     "power_mean_w", "energy_j", "body_height_mean_m", "body_height_std_m", "cost_of_transport",
-    "lateral_speed_mean_mps", "yaw_rate_mean_radps", "fall_reason", "failed", "error",
+    "lateral_speed_mean_mps", "yaw_rate_mean_radps", "fall_reason", "failed", "error", "condition", "controller_spec",
 )
 TABLE_METRICS = (
     ("speed_mean_mps", "speed [m/s]"), ("lateral_speed_mean_mps", "vy [m/s]"), ("yaw_rate_mean_radps", "yaw rate [rad/s]"),
     ("power_mean_w", "power [W]"), ("energy_j", "energy [J]"),
     ("body_height_mean_m", "height [m]"), ("cost_of_transport", "CoT"),
 )
+STAT_METRICS = (
+    "speed_mean_mps", "speed_error_mps", "lateral_speed_mean_mps", "yaw_rate_mean_radps", "power_mean_w", "energy_j",
+    "body_height_mean_m", "body_height_std_m", "cost_of_transport",
+)
+"""Every metric of a run; each gets ``<metric>_mean``, ``_std``, ``_ci95`` and ``_n`` per controller and speed."""
+PAIRWISE_METRICS = (("power_mean_w", "power [W]"), ("speed_mean_mps", "speed [m/s]"))
+ALPHA = 0.05
+"""Significance level of the pairwise tests."""
+TEST_NAME = "Welch's two-sided t-test (unequal variances; scipy.stats.ttest_ind(equal_var=False))"
+REAL_TIME_FACTOR = {"mpc": 0.85, "centroidal_mpc": 0.6, "mpc_pd": 0.8, "wbc_balance": 1.0, "policy": 12.0,
+                    "stand": 30.0, "zero": 30.0}
+"""Simulated seconds per second of one worker's CPU time (5 s episodes at 0.1 m/s, varied condition,
+controller creation included, on this 2-core machine; ``mpc`` agrees with the 0.6-0.9 of
+controllers/mpc/README.md), for the estimate printed before a run. Learned controllers and
+``LABEL=CHECKPOINT`` count as "policy"; any other controller: 1.0."""
+WORKER_START_S = 5.0
+"""Start-up of one worker process (imports, model, first controller), for the same estimate."""
 
 
 class UsageError(Exception):
@@ -63,8 +92,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m evaluation.compare", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--controllers", default="mpc,ppo,eco",
-                   help=f"comma-separated names: {', '.join(registry.available())}, NAME=CHECKPOINT or "
-                        "package.module:Factory")
+                   help=f"comma-separated names: {', '.join(registry.available())}, package.module:Factory or "
+                        "LABEL=CHECKPOINT (any label for the policy in a checkpoint file, e.g. a=runs/eco/checkpoint.pt)")
     p.add_argument("--speeds", default="0.1,0.15,0.2", help="commanded forward speeds [m/s], comma-separated")
     p.add_argument("--vy", type=float, default=0.0, help="commanded lateral speed [m/s]")
     p.add_argument("--yaw-rate", type=float, default=0.0, help="commanded yaw rate [rad/s]")
@@ -72,6 +101,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--duration", type=float, default=12.0, help="episode length [s], warm-up included")
     p.add_argument("--warmup", type=float, default=2.0, help="seconds excluded from the metrics")
     p.add_argument("--seed", type=int, default=0, help="seed of run 0 (run r uses seed + r)")
+    p.add_argument("--condition", choices=CONDITIONS, default="varied",
+                   help=f"what differs between repeated runs: varied = the initial joint noise and "
+                        f"{VariedCondition().describe()}; nominal = only the initial joint noise (+-0.02 rad)")
+    p.add_argument("--reference", default="eco", help="label whose power the others are divided by in the ratio table")
     p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
     p.add_argument("--out", default=None, help="output folder (default: results/compare-<timestamp>)")
     p.add_argument("--save-records", action="store_true", help="also save every run's per-step record (.npz)")
@@ -103,10 +136,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def parse_controllers(text: str) -> tuple[list[str], dict[str, str]]:
-    """--controllers as names and their fingerprints; a name that does not resolve is a UsageError."""
+    """--controllers as names and their fingerprints; a name that does not resolve, or two
+    controllers with one label, is a UsageError."""
     names = [c.strip() for c in text.split(",") if c.strip()]
     if not names:
         raise UsageError("--controllers is empty; give names such as --controllers stand,zero")
+    check_labels(names)
     fingerprints = {}
     for name in names:
         try:
@@ -114,6 +149,27 @@ def parse_controllers(text: str) -> tuple[list[str], dict[str, str]]:
         except registry.ControllerError as exc:
             raise UsageError(f"{exc} (fix --controllers)")
     return names, fingerprints
+
+
+def check_labels(names: list[str]) -> None:
+    """Every controller of a request needs its own label (tables, figures and files are by label)."""
+    seen: dict[str, str] = {}
+    for name in names:
+        label = registry.split_label(name)[0]
+        if label in seen:
+            same = "is given twice" if seen[label] == name else f"names both {seen[label]!r} and {name!r}"
+            raise UsageError(f"--controllers: label {label!r} {same}; give each controller its own label (LABEL=CHECKPOINT)")
+        seen[label] = name
+
+
+def controller_notes(names: list[str]) -> list[str]:
+    """One report line per LABEL=CHECKPOINT controller: its checkpoint and the kind read from it."""
+    notes = []
+    for name in names:
+        label, path = registry.split_label(name)
+        if path is not None:
+            notes.append(f"- `{label}`: the {registry.checkpoint_kind(path)} policy in `{path}`")
+    return notes
 
 
 def check_out_dir(out: Path) -> None:
@@ -133,50 +189,174 @@ def check_out_dir(out: Path) -> None:
         raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc}); choose another folder")
 
 
+def _finite(values) -> np.ndarray:
+    v = np.asarray([x for x in values if x is not None], dtype=float)
+    return v[np.isfinite(v)]
+
+
+def ci95_half_width(values) -> float:
+    """Half-width of the 95 % t-interval of the mean of ``values`` (sample std, n - 1 degrees
+    of freedom; non-finite values left out): NaN below two values, 0 without spread."""
+    v = _finite(values)
+    if len(v) < 2:
+        return math.nan
+    sem = float(stats.sem(v))
+    if sem == 0.0:
+        return 0.0
+    lo, hi = stats.t.interval(0.95, len(v) - 1, loc=float(v.mean()), scale=sem)
+    return float(hi - lo) / 2
+
+
+@dataclass(frozen=True)
+class WelchTest:
+    """Welch's two-sided t-test of mean(b) - mean(a)."""
+
+    n_a: int
+    n_b: int
+    mean_a: float
+    mean_b: float
+    t: float
+    df: float
+    p: float
+
+    @property
+    def diff(self) -> float:
+        return self.mean_b - self.mean_a
+
+    @property
+    def significant(self) -> bool | None:
+        """p < ALPHA; None where the test is undefined (fewer than 2 runs on a side, no spread)."""
+        return None if not math.isfinite(self.p) else bool(self.p < ALPHA)
+
+
+def welch_test(a, b) -> WelchTest:
+    """Welch's t-test (unequal variances) between two samples, non-finite values left out."""
+    a, b = _finite(a), _finite(b)
+    mean = lambda v: float(v.mean()) if len(v) else math.nan
+    t = df = p = math.nan
+    if len(a) >= 2 and len(b) >= 2 and (a.var() > 0 or b.var() > 0):
+        res = stats.ttest_ind(b, a, equal_var=False)
+        t, df, p = float(res.statistic), float(res.df), float(res.pvalue)
+    return WelchTest(n_a=len(a), n_b=len(b), mean_a=mean(a), mean_b=mean(b), t=t, df=df, p=p)
+
+
+def _ok(runs: list[dict]) -> list[dict]:
+    return [r for r in runs if not r.get("fell") and not r.get("failed")]
+
+
 def aggregate(records: list[dict]) -> list[dict]:
-    """mean and std per (controller, speed) over the runs that neither fell nor failed."""
+    """Per (controller, speed) over the runs that neither fell nor failed: for every metric its
+    mean, std (population, as the figures' error bars), 95 % CI half-width and count."""
     groups: dict[tuple, list[dict]] = {}
     for r in records:
         groups.setdefault((r["controller"], r["speed_cmd_mps"]), []).append(r)
     rows = []
     for (ctrl, speed), runs in sorted(groups.items()):
-        ok = [r for r in runs if not r.get("fell") and not r.get("failed")]
+        ok = _ok(runs)
         row = dict(controller=ctrl, speed_cmd_mps=speed, runs=len(runs),
                    falls=sum(bool(r.get("fell")) for r in runs), failures=sum(bool(r.get("failed")) for r in runs))
-        for key, _ in TABLE_METRICS:
-            vals = np.array([r[key] for r in ok if r.get(key) is not None], dtype=float)
-            vals = vals[np.isfinite(vals)]
+        for key in STAT_METRICS:
+            vals = _finite(r.get(key) for r in ok)
             row[f"{key}_mean"] = float(vals.mean()) if len(vals) else math.nan
             row[f"{key}_std"] = float(vals.std()) if len(vals) else math.nan
+            row[f"{key}_ci95"] = ci95_half_width(vals)
+            row[f"{key}_n"] = len(vals)
         rows.append(row)
     return rows
 
 
+def pairwise(records: list[dict], order: list[str]) -> list[dict]:
+    """Welch's t-test of power and speed between every two controllers at each speed (``order``
+    first, then the others by name), over the runs that neither fell nor failed."""
+    by: dict[tuple, list[dict]] = {}
+    for r in records:
+        by.setdefault((r["speed_cmd_mps"], r["controller"]), []).append(r)
+    names = list(dict.fromkeys([*order, *sorted({r["controller"] for r in records})]))
+    rows = []
+    for speed in sorted({r["speed_cmd_mps"] for r in records}):
+        here = [c for c in names if (speed, c) in by]
+        for i, a in enumerate(here):
+            for b in here[i + 1:]:
+                for key, _ in PAIRWISE_METRICS:
+                    w = welch_test([r.get(key) for r in _ok(by[speed, a])], [r.get(key) for r in _ok(by[speed, b])])
+                    rows.append(dict(speed_cmd_mps=speed, a=a, b=b, metric=key, n_a=w.n_a, n_b=w.n_b, mean_a=w.mean_a,
+                                     mean_b=w.mean_b, diff=w.diff, t=w.t, df=w.df, p=w.p, significant=w.significant))
+    return rows
+
+
+def _columns(lines: list[list[str]]) -> str:
+    widths = [max(len(row[i]) for row in lines) for i in range(len(lines[0]))]
+    fmt = lambda row: "  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip()
+    return "\n".join([fmt(lines[0]), "  ".join("-" * w for w in widths)] + [fmt(r) for r in lines[1:]])
+
+
 def format_table(rows: list[dict]) -> str:
+    """mean ± 95 % CI half-width per controller and speed (the mean alone below two runs)."""
     head = ["controller", "v_cmd", "falls"] + [label for _, label in TABLE_METRICS]
     lines = [head]
     for r in rows:
         cells = [r["controller"], f"{r['speed_cmd_mps']:.3f}", f"{r['falls']}/{r['runs']}"
                  + (f" ({r['failures']} failed)" if r["failures"] else "")]
         for key, _ in TABLE_METRICS:
-            m, s = r[f"{key}_mean"], r[f"{key}_std"]
-            cells.append("-" if not math.isfinite(m) else f"{m:.4g} ± {s:.2g}")
+            m, ci = r[f"{key}_mean"], r[f"{key}_ci95"]
+            cells.append("-" if not math.isfinite(m) else f"{m:.4g} ± {ci:.2g}" if math.isfinite(ci) else f"{m:.4g}")
         lines.append(cells)
-    widths = [max(len(row[i]) for row in lines) for i in range(len(head))]
-    fmt = lambda row: "  ".join(c.ljust(w) for c, w in zip(row, widths))
-    return "\n".join([fmt(lines[0]), "  ".join("-" * w for w in widths)] + [fmt(r) for r in lines[1:]])
+    return _columns(lines)
+
+
+def power_ratios(groups: list[dict], reference: str) -> list[dict]:
+    """Every other controller's mean power over the reference's at each speed (the paper's
+    PPO / ECO and MPC / ECO factors); none where the reference is not in ``groups``."""
+    ref = {g["speed_cmd_mps"]: g["power_mean_w_mean"] for g in groups if g["controller"] == reference}
+    return [dict(controller=g["controller"], reference=reference, speed_cmd_mps=g["speed_cmd_mps"],
+                 power_ratio=g["power_mean_w_mean"] / ref[g["speed_cmd_mps"]])
+            for g in groups if g["controller"] != reference and ref.get(g["speed_cmd_mps"], 0) > 0]
+
+
+def format_ratios(rows: list[dict]) -> str:
+    speeds = sorted({r["speed_cmd_mps"] for r in rows})
+    by = {(r["controller"], r["speed_cmd_mps"]): r["power_ratio"] for r in rows}
+    lines = [[f"power / {rows[0]['reference']}"] + [f"{v:.3f} m/s" for v in speeds]]
+    for ctrl in dict.fromkeys(r["controller"] for r in rows):
+        lines.append([ctrl] + [f"{by[ctrl, v]:.2f}" if (ctrl, v) in by else "-" for v in speeds])
+    return _columns(lines)
+
+
+def format_pairwise(rows: list[dict]) -> str:
+    head = ["v_cmd", "metric", "a", "b", "mean a", "mean b", "b - a", "p", f"p < {ALPHA:g}"]
+    lines = [head]
+    labels = dict(PAIRWISE_METRICS)
+    for r in rows:
+        verdict = {True: "yes", False: "NOT SIGNIFICANT", None: "n/a (< 2 runs or no spread)"}[r["significant"]]
+        num = lambda x, f: "-" if not math.isfinite(x) else format(x, f)
+        lines.append([f"{r['speed_cmd_mps']:.3f}", labels[r["metric"]], r["a"], r["b"], num(r["mean_a"], ".4g"),
+                      num(r["mean_b"], ".4g"), num(r["diff"], "+.3g"), num(r["p"], ".2g"), verdict])
+    return _columns(lines)
+
+
+def condition_text(args, records: list[dict]) -> str:
+    if args.condition == "varied":
+        counts = sorted({len(r.get("pushes") or ()) for r in records}) or [0]
+        return (f"Condition `varied`: runs differ in the ±{TrialSpec.init_joint_noise_rad} rad uniform noise on the "
+                f"initial leg joint angles and in {VariedCondition().describe()}; run r uses seed {args.seed} + r. "
+                f"Pushes per run here: {counts[0]}" + (f" to {counts[-1]}" if counts[-1] != counts[0] else "")
+                + " (each run's in summary.json).")
+    return (f"Condition `nominal`: runs differ only in the ±{TrialSpec.init_joint_noise_rad} rad uniform noise on "
+            f"the initial leg joint angles (seed {args.seed} + r); no pushes.")
 
 
 def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> None:
+    """summary.json (``runs``: one row per run; ``groups``: per controller and speed every metric's
+    mean, std, 95 % CI half-width and count; ``pairwise``: the tests), summary.csv (the runs),
+    stats.csv (the groups) and report.md, from records labelled by :func:`labelled`."""
     records = sorted(records, key=lambda r: (r["controller"], r["speed_cmd_mps"], r["run"]))
-    write_json_atomic(out / "summary.json", records)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=SUMMARY_FIELDS, extrasaction="ignore")
-    writer.writeheader()
-    for r in records:
-        writer.writerow({k: r.get(k) for k in SUMMARY_FIELDS})
-    write_text_atomic(out / "summary.csv", buf.getvalue())
-    table = format_table(aggregate(records))
+    groups, pairs = aggregate(records), pairwise(records, args.controller_labels)
+    condition = VariedCondition().identity() if args.condition == "varied" else {"name": "nominal"}
+    write_json_atomic(out / "summary.json", {"condition": condition, "confidence_interval": "95 % t-interval of the mean",
+                                             "test": TEST_NAME, "alpha": ALPHA, "runs": records, "groups": groups,
+                                             "pairwise": pairs, "power_ratios": power_ratios(groups, args.reference)})
+    write_text_atomic(out / "summary.csv", _csv(records, SUMMARY_FIELDS))
+    write_text_atomic(out / "stats.csv", _csv(groups, list(groups[0]) if groups else ["controller"]))
     notes = [f"- `{r['controller']}` v={r['speed_cmd_mps']} run {r['run']}: "
              + (f"FAILED: {r['error']}" if r.get("failed") else f"fell at {r.get('fall_time_s'):.2f} s ({r.get('fall_reason')})")
              for r in records if r.get("failed") or r.get("fell")]
@@ -185,12 +365,74 @@ def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> N
         f"Command: python -m evaluation.compare {' '.join(sys.argv[1:]) if args.argv is None else ' '.join(args.argv)}", "",
         f"Episodes of {args.duration} s; metrics over the window after a {args.warmup} s warm-up; "
         "power is sum over the 10 leg joints of |tau qdot| at every 1 kHz physics step; "
-        "mean ± std over the runs that did not fall or fail.", "",
-        "```", table, "```", "",
+        "mean ± half-width of the 95 % confidence interval of the mean (t-interval, n - 1 degrees of freedom) "
+        "over the runs that did not fall or fail (std and every metric in stats.csv and summary.json).", "",
+        condition_text(args, records), "",
     ]
+    checkpoints = getattr(args, "checkpoint_notes", [])
+    report += checkpoints + ([""] if checkpoints else [])
+    report += ["```", format_table(groups), "```", ""]
+    ratios = power_ratios(groups, args.reference)
+    if ratios:
+        report += [f"## Power relative to `{args.reference}`", "", "```", format_ratios(ratios), "```", ""]
+    if pairs:
+        report += ["## Pairwise differences", "",
+                   f"{TEST_NAME} of mean(b) - mean(a) at each speed over the runs given; NOT SIGNIFICANT: p >= {ALPHA:g}, "
+                   "the difference may be chance at this number of runs.", "",
+                   "```", format_pairwise(pairs), "```", ""]
     if notes:
         report += ["## Falls and failures", ""] + notes + [""]
     write_text_atomic(out / "report.md", "\n".join(report))
+
+
+def _csv(rows: list[dict], fields) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(fields), extrasaction="ignore")
+    writer.writeheader()
+    for r in rows:
+        writer.writerow({k: r.get(k) for k in fields})
+    return buf.getvalue()
+
+
+def labelled(records: list[dict], requested: list[str]) -> list[dict]:
+    """Records with ``controller`` = the label (``controller_spec``: the name as given). A stored
+    controller whose label another one also has is left out, unless it is the requested one."""
+    label = lambda name: registry.split_label(name)[0]
+    taken = {label(n): n for n in requested}
+    specs_of: dict[str, set] = {}
+    for r in records:
+        specs_of.setdefault(label(r["controller"]), set()).add(r["controller"])
+    out = []
+    for r in records:
+        lab = label(r["controller"])
+        if taken.get(lab, r["controller"]) == r["controller"] and (lab in taken or len(specs_of[lab]) == 1):
+            out.append({**r, "controller": lab, "controller_spec": r["controller"]})
+    return out
+
+
+def estimate_s(specs: list[TrialSpec], jobs: int) -> float:
+    """Wall-clock estimate of running ``specs`` on ``jobs`` workers from :data:`REAL_TIME_FACTOR`."""
+    if not specs:
+        return 0.0
+    cpu = [s.duration_s / REAL_TIME_FACTOR.get(kind_of(s.controller), 1.0) for s in specs]
+    workers = min(jobs, len(specs))
+    return WORKER_START_S + max(sum(cpu) / workers, max(cpu))
+
+
+def estimate_text(specs: list[TrialSpec], jobs: int) -> str:
+    seconds, workers = estimate_s(specs, jobs), min(jobs, len(specs))
+    rates = ", ".join(f"{k} {REAL_TIME_FACTOR.get(k, 1.0):g}x" for k in dict.fromkeys(kind_of(s.controller) for s in specs))
+    took = f"{seconds / 60:.0f} min" if seconds >= 120 else f"{seconds:.0f} s"
+    return (f"about {took} for {len(specs)} runs of {specs[0].duration_s:g} s on {workers} worker"
+            f"{'s' if workers > 1 else ''}, with a free core each (from real-time factors measured on a 2-core "
+            f"machine: {rates}); longer when the cores are shared")
+
+
+def kind_of(name: str) -> str:
+    """The :data:`REAL_TIME_FACTOR` key of a controller name."""
+    if "=" in name or name in registry.LEARNED:
+        return "policy"
+    return name
 
 
 def file_stem(controller: str) -> str:
@@ -219,16 +461,16 @@ def write_figures(out: Path, records: list[dict], args) -> list[Path]:
     from evaluation.figures import power_bars, speed_tracking, trace_figures
 
     traces = {}
-    for ctrl in args.controller_names:
+    for ctrl, label in zip(args.controller_names, args.controller_labels):
         for speed in args.speed_list:
             for folder, name in (("traces", f"{file_stem(ctrl)}_v{speed:.3f}.npz"), ("records", f"{file_stem(ctrl)}_v{speed:.3f}_run0.npz")):
                 if (out / folder / name).exists():
-                    traces[(ctrl, speed)] = out / folder / name
-    groups, order = aggregate(records), args.controller_names
+                    traces[(label, speed)] = out / folder / name
+    groups, order = aggregate(records), args.controller_labels
     paths = [speed_tracking(groups, out / "speed_tracking.png", order), power_bars(groups, out / "power.png", order)]
     paths += trace_figures(traces, args.warmup, out, order)
     with open(out / "report.md", "a") as fh:
-        fh.write("## Figures\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in paths))
+        fh.write("\n## Figures\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in paths))
     if getattr(args, "videos", False):
         clips = write_videos(out, traces, args)
         with open(out / "report.md", "a") as fh:
@@ -243,12 +485,12 @@ def write_videos(out: Path, traces: dict, args) -> list[Path]:
     from sim.video import record_video
 
     model, clips = load_model(), []
-    for ctrl in args.controller_names:
-        path = traces.get((ctrl, args.speed_list[0]))
+    for ctrl, label in zip(args.controller_names, args.controller_labels):
+        path = traces.get((label, args.speed_list[0]))
         if path is None:
             continue
         with np.load(path) as f:
-            clips.append(record_video(ctrl, f["t"], f["qpos"], f["command"], model,
+            clips.append(record_video(label, f["t"], f["qpos"], f["command"], model,
                                       out / f"video_{file_stem(ctrl)}.gif", fps=10, width=320, height=240, max_s=6.0))
     return clips
 
@@ -260,14 +502,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     args.argv = argv
+    args.controller_labels = [registry.split_label(n)[0] for n in args.controller_names]
+    args.checkpoint_notes = controller_notes(args.controller_names)
     out = Path(args.out)
     (out / "traces").mkdir(exist_ok=True)
     (out / "trials").mkdir(exist_ok=True)
     if args.save_records:
         (out / "records").mkdir(exist_ok=True)
 
+    varied = VariedCondition() if args.condition == "varied" else None
     specs = []  # controllers interleaved, so that the progress bar's ETA is not that of the slowest first
     for run in range(args.runs):
+        pushes = varied.pushes(args.seed + run, args.warmup, args.duration) if varied else ()
         for speed in args.speed_list:
             for ctrl in args.controller_names:
                 rec = str(out / "records" / f"{file_stem(ctrl)}_v{speed:.3f}_run{run}.npz") if args.save_records else None
@@ -276,7 +522,7 @@ def main(argv: list[str] | None = None) -> int:
                 specs.append(TrialSpec(controller=ctrl, speed_cmd_mps=speed, run=run, seed=args.seed + run,
                                        duration_s=args.duration, warmup_s=args.warmup, vy_cmd_mps=args.vy,
                                        yaw_rate_cmd_radps=args.yaw_rate, fingerprint=args.fingerprints[ctrl],
-                                       record_path=rec))
+                                       record_path=rec, pushes=pushes, condition=varied.identity() if varied else {}))
     stored = load_records(out / "trials", "trial_key")
     todo = [s for s in specs if s.key not in stored]
     if len(todo) < len(specs):
@@ -286,22 +532,31 @@ def main(argv: list[str] | None = None) -> int:
     other = [r for r in stored.values() if r.get("settings_key") != settings]
     if other:
         print(f"note: {len(other)} trials in {out}/trials were made with other settings (duration, warm-up, "
-              f"command, seed); kept on disk, left out of this summary", file=sys.stderr)
+              f"command, seed, condition); kept on disk, left out of this summary", file=sys.stderr)
+    if todo:
+        print(f"estimate: {estimate_text(todo, args.jobs)}", file=sys.stderr)
+
+    def current() -> list[dict]:
+        return labelled(summary_records(stored, settings, fingerprints), args.controller_names)
 
     def on_result(spec, record):
         write_json_atomic(out / "trials" / f"{spec.key}.json", record)
         stored[spec.key] = clean_floats(record)  # as a resumed run reads it back
-        write_summary(out, summary_records(stored, settings, fingerprints), args)
+        write_summary(out, current(), args)
 
     run_trials(todo, jobs=args.jobs, desc="compare", on_result=on_result)
-    records = summary_records(stored, settings, fingerprints)
+    records = current()
     write_summary(out, records, args)
     figures = write_figures(out, records, args)
-    print(format_table(aggregate(records)))
+    groups = aggregate(records)
+    print(format_table(groups))
+    if power_ratios(groups, args.reference):
+        print(format_ratios(power_ratios(groups, args.reference)))
     failed = [r for r in records if r.get("failed")]
     for r in failed:
         print(f"failed: {r['controller']} v={r['speed_cmd_mps']} run {r['run']}: {r['error']}", file=sys.stderr)
-    print(f"results written to {out}/ (summary.json, summary.csv, report.md, {', '.join(p.name for p in figures)})")
+    print(f"results written to {out}/ (summary.json, summary.csv, stats.csv, report.md, "
+          f"{', '.join(p.name for p in figures)})")
     return 0
 
 

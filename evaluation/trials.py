@@ -15,10 +15,12 @@ import sys
 import tempfile
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
+import numpy as np
 from tqdm import tqdm
 
 from sim.harness import EpisodeConfig, VelocityCommand, run_episode
@@ -46,11 +48,15 @@ class TrialSpec:
     """Where to save the per-step record (.npz); None keeps only the summary."""
     physics: dict = field(default_factory=dict)
     """Changed physics: the non-nominal fields of a :class:`sim.physics.PhysicsVariation`."""
+    condition: dict = field(default_factory=dict)
+    """The evaluation condition that made ``pushes`` from the seed (:meth:`VariedCondition.identity`);
+    empty: nominal, ``pushes`` as given."""
 
     def _identity(self) -> dict:
         out = {k: v for k, v in asdict(self).items() if k != "record_path"}
-        if not self.physics:  # nominal trials keep the identity they had before physics could change
-            del out["physics"]
+        for name in ("physics", "condition"):  # nominal trials keep the identity they had before these existed
+            if not out[name]:
+                del out[name]
         return out
 
     @property
@@ -62,7 +68,61 @@ class TrialSpec:
     def settings_key(self) -> str:
         """Identity of the request's settings shared by all its trials (not controller, speed or run)."""
         own = ("controller", "speed_cmd_mps", "run", "seed", "controller_kwargs", "fingerprint")
+        if self.condition:  # the pushes follow from the condition and the seed: they differ between runs
+            own += ("pushes",)
         return digest({**{k: v for k, v in self._identity().items() if k not in own}, "seed_of_run0": self.seed - self.run})
+
+
+CONDITIONS = ("varied", "nominal")
+"""Evaluation conditions of repeated runs: ``varied`` (:class:`VariedCondition`), ``nominal``
+(only the initial joint noise differs between runs)."""
+
+
+@dataclass(frozen=True)
+class VariedCondition:
+    """What differs between the repeated runs of a request besides the initial joint noise: a
+    random schedule of small horizontal pushes at the base, drawn from the run's seed alone,
+    so every controller gets the same pushes (in its own heading frame) in run r. The first
+    push comes ``first_push_s`` after the warm-up, the next ones ``interval_s`` apart; each
+    lasts ``push_duration_s`` with a force in ``push_force_n`` in a uniform direction.
+
+    The forces stay below the smallest 0.1 s push a committed walker survives at its worst
+    gait phase (student 8 N, mpc 11 N; README): the runs differ, the walkers do not fall (4 runs
+    of 12 s at 0.15 m/s: no fall of mpc, ppo, eco, student; at 5-15 N student fell in 4 of 4,
+    mpc in 1)."""
+
+    push_force_n: tuple[float, float] = (3.0, 8.0)
+    push_duration_s: float = 0.1
+    first_push_s: tuple[float, float] = (0.5, 1.5)
+    interval_s: tuple[float, float] = (3.0, 5.0)
+
+    def __post_init__(self):
+        for lo, hi in (self.push_force_n, self.first_push_s, self.interval_s):
+            if not 0 <= lo <= hi:
+                raise ValueError(f"range ({lo}, {hi}) needs 0 <= low <= high")
+        if not self.push_duration_s > 0 or not self.interval_s[0] > self.push_duration_s:
+            raise ValueError("pushes need a positive duration shorter than the interval between them")
+
+    def identity(self) -> dict:
+        """What goes into a trial's identity: resumed results are never mixed across conditions."""
+        return {"name": "varied", **asdict(self)}
+
+    def pushes(self, seed: int, warmup_s: float, duration_s: float) -> tuple[PushSpec, ...]:
+        """The schedule of run ``seed`` in an episode of ``duration_s``: same seed, same pushes."""
+        rng = np.random.default_rng([int(seed), 0x9057])  # a stream of its own, not the harness's joint noise
+        out, t = [], warmup_s + rng.uniform(*self.first_push_s)
+        while t + self.push_duration_s <= duration_s:
+            out.append(PushSpec(force_n=round(float(rng.uniform(*self.push_force_n)), 3),
+                                direction_deg=round(float(rng.uniform(0.0, 360.0)), 2),
+                                duration_s=self.push_duration_s, at_s=round(float(t), 4)))
+            t += rng.uniform(*self.interval_s)
+        return tuple(out)
+
+    def describe(self) -> str:
+        f, a, i = self.push_force_n, self.first_push_s, self.interval_s
+        return (f"a seeded random schedule of horizontal pushes at the base, the same for every controller in "
+                f"run r: {f[0]:g}-{f[1]:g} N for {self.push_duration_s:g} s in a uniform direction (of the robot's "
+                f"heading), the first {a[0]:g}-{a[1]:g} s after the warm-up, then every {i[0]:g}-{i[1]:g} s")
 
 
 def digest(payload) -> str:
@@ -119,7 +179,9 @@ def run_trial(spec: TrialSpec) -> dict:
     base = dict(controller=spec.controller, speed_cmd_mps=spec.speed_cmd_mps, run=spec.run, seed=spec.seed,
                 trial_key=spec.key, settings_key=spec.settings_key, fingerprint=spec.fingerprint)
     try:
-        result = run_episode(make(spec.controller, **spec.controller_kwargs), episode_config(spec))
+        controller = make(spec.controller, **spec.controller_kwargs)
+        with single_thread_torch():
+            result = run_episode(controller, episode_config(spec))
         if spec.record_path:
             result.save(spec.record_path)
         metrics = metrics_of(result, spec.warmup_s)
@@ -134,11 +196,30 @@ def run_trial(spec: TrialSpec) -> dict:
         "failed": result.failed,
         "error": result.error,
         **metrics,
+        "condition": spec.condition.get("name", "nominal"),
+        "pushes": [asdict(p) for p in spec.pushes],
         "push_start_s": list(result.push_start_s),
         "physics": dict(spec.physics),
         "total_mass_kg": result.total_mass_kg,
         "diagnostics": result.diagnostics,
     }
+
+
+@contextmanager
+def single_thread_torch():
+    """One torch thread while a trial runs (when a controller has imported torch), the caller's
+    setting restored after: a policy's batch-1 forward pass gains nothing from threads, and
+    with every core busy (parallel trials, trainings) its thread pool's waiting made a learned
+    controller 10-20x slower. The actions are the same (checked: identical trajectories)."""
+    torch = sys.modules.get("torch")
+    before = torch.get_num_threads() if torch is not None else 1
+    if before != 1:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        if before != 1:
+            torch.set_num_threads(before)
 
 
 def run_trials(
