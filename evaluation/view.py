@@ -8,13 +8,14 @@ The episode runs through the same harness as every comparison. The live view pri
 URL before simulating and shows the states as they are computed (at real-time pace at most);
 the camera follows the robot over a 200 m tiled floor. ``--video`` renders offscreen with
 MuJoCo's renderer (see :mod:`sim.video`). ``--keep-open`` leaves the live server up after
-the episode until Ctrl-C.
+the episode until Ctrl-C (or SIGTERM; both stop meshcat's server process too).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import time
 from pathlib import Path
@@ -129,4 +130,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    # a terminated view exits like Ctrl-C, through atexit, which stops meshcat's server process (it runs in its
+    # own session, so it would outlive a plain SIGTERM)
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     sys.exit(main())

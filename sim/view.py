@@ -16,6 +16,13 @@ FPS = 50
 FLOOR_SIZE_M = 200
 """The drawn floor's side; 1 m tiles, so that motion is visible under the following camera."""
 CAMERA_PATH = "/Cameras/default"
+SCENE_PATH = "/meshcat"
+"""The root of everything drawn (robot and floor); the following camera moves it, see :func:`follow_transform`."""
+CAMERA_TARGET_HEIGHT_M = 0.3
+"""The camera looks at this height over the followed base: mid-height of the 0.6 m robot."""
+CAMERA_OFFSET_M = (0.6, -0.5, 0.15)
+"""Where the camera starts from its target (world x forward, y left, z up): in front of the robot, to its
+right, a little above; 0.8 m away, so that the robot fills some 60 % of the view's height."""
 
 
 def _checker_png() -> bytes:
@@ -29,11 +36,32 @@ def _checker_png() -> bytes:
     return buf.getvalue()
 
 
-def camera_transform(base_xy) -> np.ndarray:
-    """The meshcat camera rig moved with the robot (it keeps the user's orbit around it)."""
+def follow_transform(base_xy) -> np.ndarray:
+    """The shift of the drawn scene (``SCENE_PATH``) that puts the camera target over ``base_xy`` at the origin.
+
+    meshcat 0.3's orbit controls always look at the world origin (``lookAt`` takes world coordinates, whatever
+    the camera rig's transform), so the camera follows the robot by moving the scene under it instead; the
+    user's orbit, zoom and pan then turn around the robot as usual.
+    """
     tf = np.eye(4)
-    tf[:2, 3] = base_xy
+    tf[:2, 3] = -np.asarray(base_xy, dtype=float)
+    tf[2, 3] = -CAMERA_TARGET_HEIGHT_M
     return tf
+
+
+def frame_camera(vis, base_xy=(0.0, 0.0)) -> None:
+    """Aim the meshcat camera at the robot from ``CAMERA_OFFSET_M`` (meshcat's default is 3 m away, at the floor).
+
+    The camera object lives in meshcat's y-up frame ``<rig>/rotated`` (rotated +90 deg about x), where the
+    world offset (x, y, z) is (x, z, -y). meshcat's own grid and axes are hidden: they stay at the origin,
+    which is the camera target at the robot's mid-height, not the floor.
+    """
+    x, y, z = CAMERA_OFFSET_M
+    vis[SCENE_PATH].set_transform(follow_transform(base_xy))
+    vis[CAMERA_PATH].set_transform(np.eye(4))
+    vis[f"{CAMERA_PATH}/rotated/<object>"].set_property("position", [x, z, -y])
+    for helper in ("/Grid", "/Axes"):
+        vis[helper].set_property("visible", False)
 
 
 def _geom_object(model: mujoco.MjModel, g: int):
@@ -73,7 +101,7 @@ def _geom_object(model: mujoco.MjModel, g: int):
 
 
 def build_scene(vis, model: mujoco.MjModel) -> list[str]:
-    """Add every geom to ``vis`` under robot/<body>/ (floor under world/); returns body paths."""
+    """Add every geom to ``vis`` under robot/<body>/ (floor under world/), frame the camera; returns body paths."""
     body_paths = []
     for g in range(model.ngeom):
         parts = _geom_object(model, g)
@@ -87,11 +115,12 @@ def build_scene(vis, model: mujoco.MjModel) -> list[str]:
             node.set_transform(local)
     for body in range(1, model.nbody):
         body_paths.append(f"robot/{model.body(body).name}")
+    frame_camera(vis)
     return body_paths
 
 
 def body_transforms(model: mujoco.MjModel, data: mujoco.MjData, follow_body: int | None = None) -> dict[str, np.ndarray]:
-    """Every body's pose, and with ``follow_body`` the camera rig over that body."""
+    """Every body's pose, and with ``follow_body`` the scene shift that keeps the camera on that body."""
     out = {}
     for body in range(1, model.nbody):
         tf = np.eye(4)
@@ -99,7 +128,7 @@ def body_transforms(model: mujoco.MjModel, data: mujoco.MjData, follow_body: int
         tf[:3, 3] = data.xpos[body]
         out[f"robot/{model.body(body).name}"] = tf
     if follow_body is not None:
-        out[CAMERA_PATH] = camera_transform(data.xpos[follow_body, :2])
+        out[SCENE_PATH] = follow_transform(data.xpos[follow_body, :2])
     return out
 
 

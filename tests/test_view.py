@@ -48,10 +48,13 @@ def test_camera_follows_the_base():
     data.qpos[:] = nominal_qpos(model)
     data.qpos[0] = 3.0
     mujoco.mj_kinematics(model, data)
-    from sim.view import CAMERA_PATH, base_body
+    from sim.view import CAMERA_TARGET_HEIGHT_M, SCENE_PATH, base_body
 
     tfs = body_transforms(model, data, follow_body=base_body(model))
-    assert tfs[CAMERA_PATH][0, 3] == pytest.approx(3.0)
+    # the drawn scene is shifted so that the camera target (the origin meshcat looks at) sits over the base
+    target = tfs[SCENE_PATH] @ np.append(data.xpos[base_body(model)][:2], [CAMERA_TARGET_HEIGHT_M, 1.0])
+    assert np.allclose(target[:3], 0.0)
+    assert tfs[SCENE_PATH][0, 3] == pytest.approx(-3.0)
 
 
 def test_a_video_of_any_training_run_renders_the_robot(tmp_path, capsys):
