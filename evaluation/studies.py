@@ -6,6 +6,7 @@
     python -m evaluation.studies plan lambda-lr --lrs 1e-3,1e-2,1e-1 ...
     python -m evaluation.studies plot runs/studies --out figures/
     python -m evaluation.studies runs eco=RUN_DIR ppo=RUN_DIR --out eco_vs_ppo.png
+    python -m evaluation.studies harness runs/studies/threshold --runs 3 --duration 20
 
 ``plan`` prints one training command per run (folder ``<logdir>/<study>/<label>/seed<k>``)
 and with ``--run`` executes them (``--jobs`` at a time, or on Ray with ``--executor ray``);
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import subprocess
 import sys
@@ -41,15 +43,23 @@ CURVES = (("reward_per_step", "reward per step"), ("episode_length_s", "episode 
 
 def plan(study: str, args) -> list[tuple[Path, list[str]]]:
     """(run folder, train argv) for every run of the study."""
-    base = ["--speed", str(args.speed), "--iterations", str(args.iterations), "--num-envs", str(args.num_envs),
-            "--no-progress"] + shlex.split(args.extra or "")
+    base = ["--iterations", str(args.iterations), "--no-progress"]
+    base += ["--speed", str(args.speed)] if args.speed is not None else []
+    base += ["--speed-range", args.speed_range] if args.speed_range else []
+    base += ["--num-envs", str(args.num_envs)] if args.num_envs is not None else []
+    base += shlex.split(args.extra or "")
     variants: list[tuple[str, list[str]]]
     if study == "algorithms":
         variants = [(a, ["--algo", a]) for a in args.algos.split(",")]
     elif study == "energy-coef":
         variants = [(f"mu{c}", ["--algo", "ppo", "--energy-coef", c]) for c in args.coefs.split(",")]
     elif study == "threshold":
-        variants = [(f"b{t}J", ["--algo", "eco", "--energy-threshold", t]) for t in args.thresholds.split(",")]
+        if args.schedule_from:
+            start_j, first, last = args.schedule_from.split(",")
+            variants = [(f"b{t}J", ["--algo", "eco", "--energy-schedule", f"{start_j},{t},{first},{last}"])
+                        for t in args.thresholds.split(",")]
+        else:
+            variants = [(f"b{t}J", ["--algo", "eco", "--energy-threshold", t]) for t in args.thresholds.split(",")]
     elif study == "lambda-lr":
         variants = [(f"lr{x}", ["--algo", "eco", "--lambda-lr", x]) for x in args.lrs.split(",")]
     else:
@@ -180,6 +190,98 @@ def plot_study(study_dir: Path, out: Path) -> list[Path]:
     return paths
 
 
+def label_value(study: str, label: str) -> float:
+    """The swept value in a label: b60J -> 60 (J per episode), mu0.01 -> 0.01, lr1e-2 -> 0.01."""
+    prefix = {"threshold": "b", "energy-coef": "mu", "lambda-lr": "lr"}.get(study)
+    if prefix is None or not label.startswith(prefix):
+        raise ValueError(f"{label!r} is not a label of the {study} study")
+    return float(label[len(prefix):].rstrip("J"))
+
+
+def harness_study(study_dir: Path, args) -> Path:
+    """Every run of a study (its last checkpoint) through the comparison harness, next to what
+    its training measured: a markdown table and a figure of harness power, speed / command and
+    falls against the swept value. Resumable: the comparison keeps its finished trials."""
+    from evaluation import compare
+
+    study = study_dir.name
+    runs = {f"{label.name}" + (f".{seed.name}" if len(seeds) > 1 else ""): seed
+            for label in sorted(p for p in study_dir.iterdir() if p.is_dir())
+            for seeds in [sorted(s for s in label.iterdir() if (s / "checkpoint.pt").exists())] for seed in seeds}
+    if not runs:
+        raise ValueError(f"{study_dir} has no run with a checkpoint.pt")
+    out = Path(args.out) if args.out else study_dir / "harness"
+    out.mkdir(parents=True, exist_ok=True)
+    controllers = [f"{name}={run / 'checkpoint.pt'}" for name, run in runs.items()] + list(args.include)
+    rc = compare.main(["--controllers", ",".join(controllers), "--speeds", args.speeds, "--runs", str(args.runs),
+                       "--duration", str(args.duration), "--condition", args.condition, "--jobs", str(args.jobs),
+                       "--reference", "none", "--out", str(out / "compare")])
+    if rc:
+        raise RuntimeError(f"the comparison failed (exit {rc})")
+    groups = json.loads((out / "compare" / "summary.json").read_text())["groups"]
+    by = {(g["controller"], g["speed_cmd_mps"]): g for g in groups}
+    speeds = sorted({g["speed_cmd_mps"] for g in groups})
+    rows = []
+    for name, run in runs.items():
+        progress = read_progress(run)
+        tail = lambda key: float(np.nanmean(progress[key][-10:])) if key in progress else math.nan
+        rows.append(dict(name=name, value=label_value(study, name.split(".")[0]), iterations=int(progress["iteration"][-1]),
+                         train_energy_w=tail("energy_cost_w"), train_limit_w=tail("energy_limit_w"),
+                         lambda_energy=progress.get("lambda_energy", [math.nan])[-1],
+                         train_speed_ratio=tail("speed_ratio"), train_episode_s=tail("episode_length_s"),
+                         harness={v: by.get((name, v)) for v in speeds}))
+    rows.sort(key=lambda r: r["value"])
+    cell = lambda g, key, f: "-" if g is None or g[f"{key}_mean"] is None else format(g[f"{key}_mean"], f)
+    head = ["run", "iterations", "training energy W (J / 24 s)", "lambda_energy"] + [
+        f"{v:.2f} m/s: falls, speed, power W" for v in speeds]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        limit = "" if study != "threshold" else f" of {r['train_limit_w']:.2f}"
+        lines.append("| " + " | ".join([
+            r["name"], str(r["iterations"]), f"{r['train_energy_w']:.2f}{limit} ({r['train_energy_w'] * EPISODE_S:.0f} J)",
+            f"{r['lambda_energy']:.3f}"] + [
+            "-" if (g := r["harness"][v]) is None else f"{g['falls']}/{g['runs']}, {cell(g, 'speed_mean_mps', '.3f')}, "
+            f"{cell(g, 'power_mean_w', '.2f')}" for v in speeds]) + " |")
+    table = "\n".join(lines) + "\n"
+    (out / "table.md").write_text(table)
+    plot_harness(rows, speeds, study, out / f"harness_{study}.png")
+    print(table)
+    return out
+
+
+def plot_harness(rows: list[dict], speeds: list[float], study: str, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = [r["value"] for r in rows]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    get = lambda v, key: [np.nan if r["harness"][v] is None or r["harness"][v][key] is None else r["harness"][v][key]
+                          for r in rows]
+    for v in speeds:
+        axes[0].plot(x, get(v, "power_mean_w_mean"), "o-", label=f"harness {v:.2f} m/s")
+        axes[1].plot(x, np.array(get(v, "speed_mean_mps_mean")) / v, "o-", label=f"{v:.2f} m/s")
+        axes[2].plot(x, get(v, "falls"), "o-", label=f"{v:.2f} m/s")
+    axes[0].plot(x, [r["train_energy_w"] for r in rows], "ks--", label="training energy")
+    if study == "threshold":
+        axes[0].plot(x, np.array(x) / EPISODE_S, "k:", lw=0.8, label="threshold")
+    axes[1].axhspan(0.85, 1.15, color="g", alpha=0.1, label="within 15 %")
+    name = {"threshold": "energy threshold b1 [J per 24 s]", "energy-coef": "energy penalty mu_e"}.get(study, study)
+    for ax, title in zip(axes, ("power [W]", "speed / command", "falls")):
+        ax.set_xlabel(name)
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+        if study == "energy-coef":
+            ax.set_xscale("log")
+    axes[0].legend(fontsize=7)
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m evaluation.studies", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -189,8 +291,11 @@ def main(argv=None) -> int:
     pp.add_argument("--logdir", default="runs/studies")
     pp.add_argument("--seeds", default="0,1,2")
     pp.add_argument("--iterations", type=int, default=1500)
-    pp.add_argument("--num-envs", type=int, default=1024)
-    pp.add_argument("--speed", type=float, default=0.1)
+    pp.add_argument("--num-envs", type=int, default=None, help="default: the trainer's (1024; 102 with --init-from)")
+    pp.add_argument("--speed", type=float, default=None, help="one commanded speed [m/s] (default: the trainer's range)")
+    pp.add_argument("--speed-range", default=None, help="lo,hi [m/s] of the commanded speed")
+    pp.add_argument("--schedule-from", default=None, metavar="START_J,FROM,TO",
+                    help="threshold study: each threshold T reached by --energy-schedule START_J,T,FROM,TO")
     pp.add_argument("--algos", default="ppo,eco,p3o,ipo,crpo")
     pp.add_argument("--coefs", default="0.001,0.01,0.03")
     pp.add_argument("--thresholds", default="20,40,60,80,100")
@@ -199,6 +304,15 @@ def main(argv=None) -> int:
     pp.add_argument("--run", action="store_true")
     pp.add_argument("--jobs", type=int, default=1)
     pp.add_argument("--executor", choices=("local", "ray"), default="local")
+    ph = sub.add_parser("harness", help="evaluate every run of one study folder in the harness: table and figure")
+    ph.add_argument("study_dir", help="e.g. runs/studies/threshold (label folders with seed folders inside)")
+    ph.add_argument("--speeds", default="0.1,0.15,0.2", help="commanded speeds [m/s]")
+    ph.add_argument("--runs", type=int, default=3, help="runs per controller and speed")
+    ph.add_argument("--duration", type=float, default=20.0, help="episode length [s]")
+    ph.add_argument("--condition", choices=("nominal", "varied"), default="nominal", help="see evaluation.compare")
+    ph.add_argument("--include", nargs="*", default=[], help="more controllers to evaluate alongside (e.g. eco mpc)")
+    ph.add_argument("--jobs", type=int, default=2, help="worker processes")
+    ph.add_argument("--out", default=None, help="folder (default STUDY_DIR/harness)")
     pl = sub.add_parser("plot", help="draw the figures of every study found under LOGDIR")
     pl.add_argument("logdir")
     pl.add_argument("--out", default=None, help="folder for the PNGs (default: LOGDIR)")
@@ -214,6 +328,17 @@ def main(argv=None) -> int:
             print("python -m controllers.eco_policy.train " + " ".join(shlex.quote(a) for a in train_argv))
         if args.run:
             run_planned(runs, args.jobs, args.executor)
+        return 0
+    if args.cmd == "harness":
+        study_dir = Path(args.study_dir)
+        if not study_dir.is_dir() or study_dir.name not in STUDIES:
+            print(f"error: {study_dir} is not a study folder ({', '.join(STUDIES)})", file=sys.stderr)
+            return 2
+        try:
+            harness_study(study_dir, args)
+        except (ValueError, RuntimeError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         return 0
     if args.cmd == "runs":
         data = {}

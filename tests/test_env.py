@@ -92,3 +92,20 @@ def test_exact_state_roundtrip():
         assert np.array_equal(x, y)
     a.close()
     b.close()
+
+
+def test_mean_velocity_follows_the_base_velocity_over_a_gait_cycle():
+    """The state behind ``tracking_mean_vel``: an average of the heading-frame velocity with a
+    gait cycle's time constant, zero after a reset."""
+    cfg = EnvConfig(num_envs=2, reward_scales_override=(("tracking_mean_vel", 1.0),), spread_episode_starts=False,
+                    **QUIET)
+    env = BruceVecEnv(cfg, seed=0)
+    env.reset()
+    assert not env.mean_vel_xy.any()
+    env.state[:, env.sl_base_linvel.start] = 0.3  # the base slides forward at 0.3 m/s
+    env.step(np.zeros((2, 10)))
+    alpha = cfg.policy_dt_s / cfg.gait_cycle_s
+    assert env.mean_vel_xy[:, 0] == pytest.approx(alpha * 0.3, rel=0.2)
+    env._reset_envs(np.array([1]))
+    assert env.mean_vel_xy[1].tolist() == [0.0, 0.0] and env.mean_vel_xy[0, 0] > 0
+    env.close()

@@ -19,6 +19,9 @@ def test_tracking_terms():
     assert R.tracking_lin_vel(cmd, np.array([[0.1, 0.0]]))[0] == 1.0
     assert R.tracking_lin_vel(cmd, np.array([[0.0, 0.0]]))[0] == pytest.approx(math.exp(-0.1))
     assert R.tracking_ang_vel(np.array([0.5]), np.array([0.0]))[0] == pytest.approx(math.exp(-2.5))
+    # the mean-speed kernel: standing still at 0.1 m/s earns 14 %, 15 % off the command 96 %
+    assert R.tracking_mean_vel(cmd, np.array([[0.0, 0.0]]))[0] == pytest.approx(math.exp(-2.0))
+    assert R.tracking_mean_vel(cmd, np.array([[0.085, 0.0]]))[0] > 0.95
 
 
 def test_foot_terms():

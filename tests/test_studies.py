@@ -33,3 +33,17 @@ def test_plan_run_and_plot_small_studies(tmp_path, capsys):
                          "--out", str(tmp_path / "eco_vs_ppo.png")]) == 0
     assert (tmp_path / "eco_vs_ppo.png").stat().st_size > 0
     assert studies.main(["runs", "no-equals-sign", "--out", str(tmp_path / "x.png")]) == 2
+
+
+def test_harness_of_a_study_tabulates_and_plots_each_run(tmp_path, capsys):
+    logdir = tmp_path / "studies"
+    assert studies.main(["plan", "threshold", "--logdir", str(logdir), "--seeds", "0", "--iterations", "1",
+                         "--num-envs", "8", "--thresholds", "40,80", "--extra", TINY + " --no-curriculum", "--run"]) == 0
+    out = tmp_path / "h"
+    assert studies.main(["harness", str(logdir / "threshold"), "--speeds", "0.1", "--runs", "1", "--duration", "0.5",
+                         "--jobs", "1", "--out", str(out)]) == 0
+    table = (out / "table.md").read_text()
+    assert table.index("| b40J |") < table.index("| b80J |") and "0.10 m/s: falls, speed, power W" in table
+    assert (out / "harness_threshold.png").stat().st_size > 0
+    assert studies.label_value("energy-coef", "mu0.03") == 0.03 and studies.label_value("threshold", "b60J") == 60
+    assert studies.main(["harness", str(tmp_path)]) == 2

@@ -128,6 +128,9 @@ def test_init_from_starts_the_actor_warms_the_critic_and_checks_the_spec(tmp_pat
     assert [float(r["energy_limit_w"]) for r in log] == pytest.approx([10.0, 10.0, 6.25])
     assert [float(r["curriculum_weight"]) for r in log] == [0.0, 0.0, 0.0]  # no training wheels for a walker
     assert float(log[0]["action_std"]) == pytest.approx(0.1, rel=1e-4)
+    # a fixed threshold at --resume ends the schedule
+    assert train_main(["--resume", str(out), "--iterations", "4", "--energy-threshold", "48", "--no-progress"]) == 0
+    assert float(rows(out / "progress.csv")[-1]["energy_limit_w"]) == pytest.approx(2.0)
     begin = torch.load(start / "checkpoint.pt", weights_only=False)["policy"]
     end = torch.load(out / "checkpoint.pt", weights_only=False)["policy"]
     assert torch.equal(begin["obs_norm.mean"], end["obs_norm.mean"])  # the started actor's inputs stay as it knew them
@@ -223,3 +226,22 @@ def test_help_is_grouped_with_a_short_usage_line():
         assert "\n" + heading + "\n" in text, heading
     algo_group = text.split("configuration fields: --algo.*:")[1].split("\n\n")[0]
     assert "--algo.num-epochs" in algo_group and "--env." not in algo_group
+
+
+def test_model_card_says_whether_the_energy_constraint_bound_and_held():
+    from controllers.eco_policy.package import constraint_lines
+
+    cfg = {"env": {"episode_length_s": 24.0, "reward_scales_override": []},
+           "algo": {"algo": "eco", "standardize_cost_advantages": True, "mirror_limit": 0.05},
+           "energy_limit_schedule": [9.0, 2.5, 20, 170]}
+    progress = {"iteration": [1, 2, 3], "energy_limit_w": [9.0, 5.0, 2.5], "lambda_energy": [0.0, 0.2, 0.3],
+                "lambda_mirror": [0.0, 0.0, 0.1], "energy_cost_w": [2.6, 2.6, 2.6]}
+    card = "\n".join(constraint_lines(progress, cfg))
+    assert "60 J per 24 s" in card and "216 J at iteration 20" in card
+    assert "> 0 from iteration 2" in card and "at the threshold** (+4%" in card
+    slack = "\n".join(constraint_lines({**progress, "energy_cost_w": [1.0] * 3, "lambda_energy": [0.0] * 3}, cfg))
+    assert "never bound" in slack and "slack" in slack
+    assert "not satisfied" in "\n".join(constraint_lines({**progress, "energy_cost_w": [4.0] * 3}, cfg))
+    ppo = {"env": {"episode_length_s": 24.0, "reward_scales_override": [["energy", -0.03]]},
+           "algo": {"algo": "ppo", "mirror_weight": 0.1}}
+    assert "mu_e = 0.03" in constraint_lines(progress, ppo)[0]

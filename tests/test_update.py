@@ -72,3 +72,15 @@ def test_one_update_matches_the_plain_formulation(algo):
         assert not torch.equal(p_fast, before[name]), f"{name} did not move: the comparison would be vacuous"
     assert fast.learning_rate == plain.learning_rate
     torch.testing.assert_close(fast.lambdas, plain.lambdas)
+
+
+def test_multipliers_stay_within_their_upper_bound():
+    policy = ActorCritic(OBS, CRITIC_OBS, spec.ACTIONS, (16,), (16,), init_std=0.5)
+    learner = ConstrainedPPO(policy, AlgoConfig(algo="eco", energy_limit_w=2.5, lambda_lr=0.5, lambda_max=1.0),
+                             spec.mirror_obs, spec.mirror_action)
+    for _ in range(20):  # violated by far every time: Adam moves each multiplier by ~lr per step
+        learner.update_multipliers(energy_cost_w=10.0, mirror_cost=1.0)
+    assert learner.lambdas.detach().tolist() == [1.0, 1.0]
+    for _ in range(50):  # satisfied: the energy multiplier comes back down to 0
+        learner.update_multipliers(energy_cost_w=0.0, mirror_cost=1.0)
+    assert learner.lambdas.detach().tolist() == [0.0, 1.0]

@@ -53,13 +53,50 @@ def milestones(progress: dict[str, list[float]], episode_length_s: float) -> lis
 def model_card_phases(progress: dict, cfg: dict, phases: list[dict]) -> list[str]:
     lines = ["## Training wheels and phases", "",
              "| milestone | iteration | env steps | hours |", "|---|---|---|---|"]
-    for what, i in milestones(progress, cfg["env"]["episode_length_s"]):
+    wheels = cfg.get("curriculum", {}).get("enabled", False) and not cfg.get("init_from")
+    for what, i in milestones(progress, cfg["env"]["episode_length_s"]) if wheels else ():
         lines.append(f"| {what} | {progress['iteration'][i]:.0f} | {progress['env_steps'][i]:,.0f} | "
                      f"{progress['wall_s'][i] / 3600:.2f} |")
     for ph in phases:
         changes = ", ".join(f"{k} = {v}" for k, v in ph.items() if k not in ("iteration", "env_steps", "wall_s"))
         lines.append(f"| phase from here: {changes} | {ph['iteration']} | {ph['env_steps']:,} | {ph['wall_s'] / 3600:.2f} |")
     return lines + [""]
+
+
+def constraint_lines(progress: dict, cfg: dict, last_n: int = 10) -> list[str]:
+    """The model card's energy terms: PPO's penalty, or the threshold, the multipliers over training
+    and whether the constraint bound (lambda_energy > 0) and held at the end (the last ``last_n``
+    iterations' training energy within 10 % of the threshold)."""
+    episode_s, algo = cfg["env"]["episode_length_s"], cfg["algo"]
+    if algo["algo"] == "ppo":
+        coef = -dict(map(tuple, cfg["env"]["reward_scales_override"])).get("energy", 0.0)
+        return [f"- energy: a reward penalty, mu_e = {coef:g} per W (no threshold); mirror loss at the fixed "
+                f"weight {algo.get('mirror_weight', AlgoConfig.mirror_weight):g}"]
+    n = len(progress.get("iteration", []))
+    if not n:
+        return []
+    limit_w = progress["energy_limit_w"][-1]
+    schedule = cfg.get("energy_limit_schedule") or ()
+    lam = progress["lambda_energy"]
+    energy_w = sum(progress["energy_cost_w"][-last_n:]) / len(progress["energy_cost_w"][-last_n:])
+    bound = next((int(progress["iteration"][i]) for i in range(n) if lam[i] > 0), None)
+    held = energy_w <= 1.1 * limit_w
+    lines = [
+        f"- energy threshold at the last iteration: **{limit_w * episode_s:.0f} J per {episode_s:g} s = "
+        f"{limit_w:.2f} W**" + (f" (scheduled: {schedule[0] * episode_s:.0f} J at iteration {schedule[2]} -> "
+                                 f"{schedule[1] * episode_s:.0f} J at {schedule[3]})" if schedule else ""),
+        f"- lambda_energy: " + (f"> 0 from iteration {bound}, at most {max(lam):.3f}, {lam[-1]:.3f} at the end"
+                                if bound is not None else "0 throughout: **the constraint never bound**")
+        + (" (cost advantages standardized: 1 = equal weight with the reward)"
+           if algo.get("standardize_cost_advantages") else " (cost advantages in W)"),
+        f"- lambda_mirror: at most {max(progress['lambda_mirror']):.3f}, {progress['lambda_mirror'][-1]:.3f} at the "
+        f"end (mirror threshold {algo.get('mirror_limit', AlgoConfig.mirror_limit):g})",
+        f"- training energy over the last {min(last_n, n)} iterations {energy_w:.2f} W against {limit_w:.2f} W: "
+        + (f"**not satisfied** ({energy_w / limit_w - 1:+.0%})" if not held else
+           f"satisfied but **slack** ({energy_w / limit_w - 1:+.0%}: the threshold did not shape this policy)"
+           if energy_w < 0.9 * limit_w else f"**at the threshold** ({energy_w / limit_w - 1:+.0%}: within 10 %)"),
+    ]
+    return lines
 
 
 def checkpoint_source(run: Path, snapshot: int | None) -> Path:
@@ -106,6 +143,7 @@ def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_
         f"- last iteration: episode length {last.get('episode_length_s', float('nan')):.2f} s, "
         f"energy cost {last.get('energy_cost_w', float('nan')):.2f} W, mirror cost {last.get('mirror_cost', float('nan')):.3f}, "
         f"lambda energy {last.get('lambda_energy', float('nan')):.4f}, lambda mirror {last.get('lambda_mirror', float('nan')):.4f}",
+        *constraint_lines(progress, cfg),
         *([f"- started from `{cfg['init_from']}` (actor and observation normalizer; critic new): critic warm-up "
            f"{cfg.get('critic_warmup_iterations', 0)} iterations with the actor frozen, action std "
            + ("the starting policy's own" if cfg.get("keep_start_std") else f"{cfg['algo']['init_std']:g}")

@@ -3,7 +3,8 @@ history, output the mean action at 100 Hz as PD targets (paper gains, harness cl
 
 Registered names: ``ppo`` and ``eco`` (and any other folder under ``checkpoints/``): each
 loads every ``checkpoint.pt`` below ``checkpoints/<name>/`` and, at reset, picks the one
-whose training command range contains (or is nearest to) the commanded speed.
+whose training command range contains (or is nearest to) the commanded speed; of equals,
+the newest (the last tag in sorted order: ``eco/v0.40`` over ``eco/v0.30``).
 ``make("policy", checkpoint=PATH)`` runs any checkpoint.
 
 A checkpoint saved while the training wheels (assist wrench or stepping reference) were
@@ -126,14 +127,14 @@ class PolicyController:
                 raise CheckpointError(
                     f"checkpoint {path} was saved with training wheels still on (assist {cfg['assist_scale']:g}, "
                     f"reference {cfg['reference_scale']:g}); pass allow_assisted=True to run it anyway")
-        self.policy, self.cfg, self.path = self.candidates[0]
+        self.policy, self.cfg, self.path = self.candidates[-1]
 
     def _select(self, vx: float) -> None:
         def distance(c):
             lo, hi = c[1]["env"]["command_vx_mps"]
             return 0.0 if lo - 1e-9 <= vx <= hi + 1e-9 else min(abs(vx - lo), abs(vx - hi))
 
-        self.policy, self.cfg, self.path = min(self.candidates, key=distance)
+        self.policy, self.cfg, self.path = min(reversed(self.candidates), key=distance)
 
     def reset(self, obs: Observation) -> None:
         self._select(float(obs.command[0]))

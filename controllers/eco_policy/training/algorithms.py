@@ -124,6 +124,9 @@ class AlgoConfig:
     """Adam learning rate of ECO's Lagrange multipliers (the paper's 1e-3)."""
     lambda_init: float = 0.0
     """Initial value of the multipliers."""
+    lambda_max: float = float("inf")
+    """Upper bound of the multipliers (OmniSafe's ``lagrangian_upper_bound``); inf: none. With
+    standardized cost advantages, walkers collapsed once lambda_energy passed ~1.1-1.5."""
     mirror_weight: float = 0.1
     """PPO baseline's fixed mirror-loss weight (the paper's 0.1)."""
     p3o_kappa: float = 1.0
@@ -213,7 +216,7 @@ class ConstrainedPPO:
         loss.backward()
         self.lambda_optimizer.step()
         with torch.no_grad():
-            self.lambdas.clamp_(min=0.0)
+            self.lambdas.clamp_(min=0.0, max=self.cfg.lambda_max)
             self.lambdas.mul_(active)
 
     def policy_loss(self, surr_reward, surr_energy, mirror, energy_cost_w, mirror_cost):

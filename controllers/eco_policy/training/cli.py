@@ -132,7 +132,7 @@ def _reward_scale(text: str) -> tuple[str, float]:
     from controllers.eco_policy.training import rewards as R
 
     name, sep, value = text.partition("=")
-    known = sorted({k for rs in R.REWARD_SETS.values() for k in rs.scales} | {"energy"})
+    known = sorted({k for rs in R.REWARD_SETS.values() for k in rs.scales} | set(R.OPTIONAL_TERMS))
     if not sep or name not in known:
         raise argparse.ArgumentTypeError(f"expected TERM=SCALE with TERM one of {', '.join(known)}; got {text!r}")
     try:
@@ -290,9 +290,11 @@ def main(argv=None) -> int:
                 env, changes["energy_coef"] = dataclasses.replace(env, reward_scales_override=tuple(scales.items())), \
                     args.energy_coef
         algo, schedule = cfg.algo, cfg.energy_limit_schedule
-        if args.energy_threshold is not None:
+        if args.energy_threshold is not None:  # a fixed threshold from here on: it ends a schedule
             algo = dataclasses.replace(algo, energy_limit_w=args.energy_threshold / env.episode_length_s)
             changes["energy_limit_w"] = algo.energy_limit_w
+            if schedule and args.energy_schedule is None:
+                schedule, changes["energy_limit_schedule"] = (), ()
         if args.energy_schedule is not None:
             schedule = energy_schedule_w(args.energy_schedule, env.episode_length_s)
             changes["energy_limit_schedule"] = schedule

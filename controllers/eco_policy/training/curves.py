@@ -37,6 +37,7 @@ def plot_runs(runs: list[Path], out: Path, limits: dict | None = None) -> Path:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(3, 3, figsize=(13, 9.5), sharex=True)
+    logged_limit = False
     for run in runs:
         data = read_progress(run)
         if not data:
@@ -45,10 +46,15 @@ def plot_runs(runs: list[Path], out: Path, limits: dict | None = None) -> Path:
         for ax, (key, label) in zip(axes.flat, PANELS):
             if key in data:
                 ax.plot(steps, data[key], label=Path(run).name, lw=1.2)
+            if limits and key == "energy_cost_w" and key in limits and "energy_limit_w" in data:
+                # the threshold as logged per iteration (it moves with --energy-schedule)
+                ax.plot(steps, data["energy_limit_w"], color="k", ls="--", lw=0.8,
+                        label=None if logged_limit else "threshold")
+                logged_limit = True
     for ax, (key, label) in zip(axes.flat, PANELS):
         ax.set_title(label, fontsize=10)
         ax.grid(alpha=0.3)
-        if limits and key in limits:
+        if limits and key in limits and not (key == "energy_cost_w" and logged_limit):
             ax.axhline(limits[key], color="k", ls="--", lw=0.8, label="threshold")
     for ax in axes[-1]:
         ax.set_xlabel("environment steps [millions]")

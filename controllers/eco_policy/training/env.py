@@ -174,6 +174,8 @@ class BruceVecEnv:
         self.contact_prev = np.ones((n, 2), dtype=bool)
         self.qd_prev = np.zeros((n, 10))
         self.vel_prev = np.zeros((n, 3))
+        self.mean_vel_xy = np.zeros((n, 2))
+        """Heading-frame planar base velocity, exponentially averaged over one gait cycle (m/s)."""
         self.push_force = np.zeros((n, 3))
         self.push_torque = np.zeros((n, 3))
         self.friction = np.ones(n)
@@ -244,7 +246,7 @@ class BruceVecEnv:
                                        self.rng.uniform(*cfg.command_yaw_radps, k)], axis=1)
         self.episode_step[ids] = 0
         for buf in (self.actions, self.actions_prev, self.actions_prev2, self.air_time, self.qd_prev, self.vel_prev,
-                    self.push_force, self.push_torque):
+                    self.mean_vel_xy, self.push_force, self.push_torque):
             buf[ids] = 0.0
         self.targets[ids] = NOMINAL_LEG_Q
         self.contact_prev[ids] = True
@@ -393,6 +395,7 @@ class BruceVecEnv:
         feet_xy = foot_pos.mean(axis=2)[..., :2]
         left_minus_right = np.concatenate([feet_xy[:, 1] - feet_xy[:, 0], np.zeros((len(yaw), 1))], axis=1)
         feet_lateral = np.abs(to_heading_frame(yaw, left_minus_right)[:, 1])
+        self.mean_vel_xy += min(1.0, cfg.policy_dt_s / cfg.gait_cycle_s) * (vel_heading[:, :2] - self.mean_vel_xy)
         ctx = dict(
             cmd=self.commands, vel_heading=vel_heading, ang_vel_base=ang_vel_base,
             yaw_rate=rotate(quat, ang_vel_base)[:, 2],
@@ -402,7 +405,7 @@ class BruceVecEnv:
             q_yaw_roll=qpos[:, idx.leg_qpos[self.yaw_roll]], q0_yaw_roll=NOMINAL_LEG_Q[self.yaw_roll],
             base_height=qpos[:, idx.base_pos][:, 2], self_contact=sensors[:, idx.sens_self_contact][:, 0],
             action=self.actions, action_prev=self.actions_prev, action_prev2=self.actions_prev2,
-            feet_lateral=feet_lateral, base_acc=(v - self.vel_prev) / cfg.policy_dt_s,
+            feet_lateral=feet_lateral, mean_vel_xy=self.mean_vel_xy.copy(), base_acc=(v - self.vel_prev) / cfg.policy_dt_s,
             qdd=(qd - self.qd_prev) / cfg.policy_dt_s, power=power,
         )
         self.qd_prev = qd.copy()
@@ -449,7 +452,7 @@ class BruceVecEnv:
     # ------------------------------------------------------------------ exact resume
     _BUFFERS = ("state", "episode_step", "global_step", "commands", "actions", "actions_prev", "actions_prev2",
                 "targets", "delay_substeps", "euler_bias", "air_time", "contact_prev", "qd_prev", "vel_prev",
-                "push_force", "push_torque", "friction", "mass", "obs_hist", "critic_hist", "reference_scale",
+                "mean_vel_xy", "push_force", "push_torque", "friction", "mass", "obs_hist", "critic_hist", "reference_scale",
                 "assist_scale", "robust_scale")
     _MODEL_FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "geom_solref", "dof_frictionloss",
                      "dof_armature", "actuator_gainprm", "actuator_biasprm")

@@ -107,6 +107,16 @@ def dof_acc(qdd):
     return (qdd ** 2).sum(axis=-1)
 
 
+def tracking_mean_vel(cmd_xy, mean_vel_xy, weight=200.0):
+    """Planar velocity averaged over about a gait cycle against the command (an extension of ours).
+
+    The harness scores the mean speed, and the instantaneous kernel is flat near the command
+    (exp(-10 e^2) = 0.90 at e = 0.1 m/s: standing earns 90 % of it at 0.1 m/s, and an energy
+    constraint found that trap). exp(-200 e^2) is 0.96 at e = 0.015 m/s, 0.61 at 0.05, 0.14 at 0.1.
+    """
+    return phi(cmd_xy - mean_vel_xy, weight)
+
+
 def energy(power_w):
     """Motor power sum |tau qd| (W): the PPO baseline's penalty term."""
     return np.asarray(power_w)
@@ -131,6 +141,8 @@ AUTHORS = RewardSet("authors", {
     "base_height": 0.2, "base_acc": 0.2, "action_smoothness": -0.002, "dof_acc": -1e-7, "self_collision": -1.0,
 })
 REWARD_SETS = {s.name: s for s in (PAPER, AUTHORS)}
+OPTIONAL_TERMS = ("energy", "tracking_mean_vel")
+"""Terms in no set, switched on by giving them a scale."""
 
 
 def compute_terms(ctx: dict, names) -> dict:
@@ -138,6 +150,7 @@ def compute_terms(ctx: dict, names) -> dict:
     f = {
         "tracking_lin_vel": lambda: tracking_lin_vel(ctx["cmd"][:, :2], ctx["vel_heading"][:, :2]),
         "tracking_ang_vel": lambda: tracking_ang_vel(ctx["cmd"][:, 2], ctx["yaw_rate"]),
+        "tracking_mean_vel": lambda: tracking_mean_vel(ctx["cmd"][:, :2], ctx["mean_vel_xy"]),
         "foot_air_time": lambda: foot_air_time(ctx["air_time"], ctx["first_contact"]),
         "foot_contact_velocity": lambda: foot_contact_velocity(ctx["foot_vel_xy"], ctx["contact"]),
         "foot_clearance": lambda: foot_clearance(ctx["foot_height"], ~ctx["stance"]),
