@@ -214,7 +214,8 @@ def harness_study(study_dir: Path, args) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     controllers = [f"{name}={run / 'checkpoint.pt'}" for name, run in runs.items()] + list(args.include)
     rc = compare.main(["--controllers", ",".join(controllers), "--speeds", args.speeds, "--runs", str(args.runs),
-                       "--duration", str(args.duration), "--condition", args.condition, "--jobs", str(args.jobs),
+                       "--duration", str(args.duration), "--warmup", str(args.warmup), "--condition", args.condition,
+                       "--jobs", str(args.jobs),
                        "--reference", "none", "--out", str(out / "compare")])
     if rc:
         raise RuntimeError(f"the comparison failed (exit {rc})")
@@ -309,6 +310,7 @@ def main(argv=None) -> int:
     ph.add_argument("--speeds", default="0.1,0.15,0.2", help="commanded speeds [m/s]")
     ph.add_argument("--runs", type=int, default=3, help="runs per controller and speed")
     ph.add_argument("--duration", type=float, default=20.0, help="episode length [s]")
+    ph.add_argument("--warmup", type=float, default=2.0, help="seconds excluded from the metrics")
     ph.add_argument("--condition", choices=("nominal", "varied"), default="nominal", help="see evaluation.compare")
     ph.add_argument("--include", nargs="*", default=[], help="more controllers to evaluate alongside (e.g. eco mpc)")
     ph.add_argument("--jobs", type=int, default=2, help="worker processes")

@@ -40,7 +40,7 @@ def test_harness_of_a_study_tabulates_and_plots_each_run(tmp_path, capsys):
     assert studies.main(["plan", "threshold", "--logdir", str(logdir), "--seeds", "0", "--iterations", "1",
                          "--num-envs", "8", "--thresholds", "40,80", "--extra", TINY + " --no-curriculum", "--run"]) == 0
     out = tmp_path / "h"
-    assert studies.main(["harness", str(logdir / "threshold"), "--speeds", "0.1", "--runs", "1", "--duration", "0.5",
+    assert studies.main(["harness", str(logdir / "threshold"), "--speeds", "0.1", "--runs", "1", "--duration", "1", "--warmup", "0.5",
                          "--jobs", "1", "--out", str(out)]) == 0
     table = (out / "table.md").read_text()
     assert table.index("| b40J |") < table.index("| b80J |") and "0.10 m/s: falls, speed, power W" in table

@@ -97,7 +97,9 @@ class LiveView:
             [sys.executable, "-m", "evaluation.view", "--controller", "stand", "--speed", "0", "--duration", "0.3",
              "--keep-open"],
             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+            # a shell's background job (e.g. `.ci/run &`) ignores SIGINT, and the child would inherit that
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         threading.Thread(target=self._read, daemon=True).start()
 
     def _read(self):
