@@ -244,4 +244,18 @@ def test_model_card_says_whether_the_energy_constraint_bound_and_held():
     assert "not satisfied" in "\n".join(constraint_lines({**progress, "energy_cost_w": [4.0] * 3}, cfg))
     ppo = {"env": {"episode_length_s": 24.0, "reward_scales_override": [["energy", -0.03]]},
            "algo": {"algo": "ppo", "mirror_weight": 0.1}}
-    assert "mu_e = 0.03" in constraint_lines(progress, ppo)[0]
+    assert "mu_e = 0.03" in constraint_lines(progress, ppo)[0] and "lambda 0 by construction" in constraint_lines(progress, ppo)[1]
+
+
+def test_a_committed_log_folder_gets_a_card_with_the_energy_terms(tmp_path):
+    import json
+
+    from controllers.eco_policy.package import probe_card
+
+    run = tmp_path / "b60J" / "seed0"
+    run.parent.mkdir()
+    assert train_main(["--algo", "eco", "--iterations", "2", "--energy-threshold", "60", "--out", str(run), *SMALL]) == 0
+    card = probe_card(run, "a note").read_text()
+    assert card.startswith("# probe: b60J") and "2 iterations" in card and "60 J per 24 s" in card
+    assert ("never bound" in card or "> 0 from iteration" in card) and card.rstrip().endswith("a note")
+    assert json.loads((run / "config.json").read_text())["algo"]["algo"] == "eco"

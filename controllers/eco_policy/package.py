@@ -60,7 +60,16 @@ def model_card_phases(progress: dict, cfg: dict, phases: list[dict]) -> list[str
     for ph in phases:
         changes = ", ".join(f"{k} = {v}" for k, v in ph.items() if k not in ("iteration", "env_steps", "wall_s"))
         lines.append(f"| phase from here: {changes} | {ph['iteration']} | {ph['env_steps']:,} | {ph['wall_s'] / 3600:.2f} |")
-    return lines + [""]
+    return lines + [""] if len(lines) > 4 else []
+
+
+def repo_relative(path) -> str:
+    """A path as the model card shows it: relative to the repository when it lies inside."""
+    root = CHECKPOINT_DIR.parents[2]
+    try:
+        return str(Path(path).resolve().relative_to(root))
+    except ValueError:
+        return str(path)
 
 
 def constraint_lines(progress: dict, cfg: dict, last_n: int = 10) -> list[str]:
@@ -70,8 +79,10 @@ def constraint_lines(progress: dict, cfg: dict, last_n: int = 10) -> list[str]:
     episode_s, algo = cfg["env"]["episode_length_s"], cfg["algo"]
     if algo["algo"] == "ppo":
         coef = -dict(map(tuple, cfg["env"]["reward_scales_override"])).get("energy", 0.0)
-        return [f"- energy: a reward penalty, mu_e = {coef:g} per W (no threshold); mirror loss at the fixed "
-                f"weight {algo.get('mirror_weight', AlgoConfig.mirror_weight):g}"]
+        return [f"- energy: a reward penalty, mu_e = {coef:g} per W; mirror loss at the fixed weight "
+                f"{algo.get('mirror_weight', AlgoConfig.mirror_weight):g}",
+                "- no constraint and no multipliers (lambda 0 by construction): the `energy_limit_w` in config.json "
+                "is the unused default of the constrained methods"]
     n = len(progress.get("iteration", []))
     if not n:
         return []
@@ -144,7 +155,7 @@ def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_
         f"energy cost {last.get('energy_cost_w', float('nan')):.2f} W, mirror cost {last.get('mirror_cost', float('nan')):.3f}, "
         f"lambda energy {last.get('lambda_energy', float('nan')):.4f}, lambda mirror {last.get('lambda_mirror', float('nan')):.4f}",
         *constraint_lines(progress, cfg),
-        *([f"- started from `{cfg['init_from']}` (actor and observation normalizer; critic new): critic warm-up "
+        *([f"- started from `{repo_relative(cfg['init_from'])}` (actor and observation normalizer; critic new): critic warm-up "
            f"{cfg.get('critic_warmup_iterations', 0)} iterations with the actor frozen, action std "
            + ("the starting policy's own" if cfg.get("keep_start_std") else f"{cfg['algo']['init_std']:g}")
            + f", behaviour cloning weight {cfg.get('bc_weight', 0.0):g} faded to 0 by iteration "
@@ -158,6 +169,30 @@ def package(run: Path, name: str, tag: str, command: str, notes: str = "", with_
         lines += ["## Notes", "", notes, ""]
     (dest / "README.md").write_text("\n".join(lines))
     return dest
+
+
+def probe_card(folder: Path, notes: str = "") -> Path:
+    """README.md for a committed log folder (config.json and progress.csv, no policy): what was
+    trained, for how long, and the energy terms of :func:`constraint_lines`."""
+    folder = Path(folder)
+    cfg = json.loads((folder / "config.json").read_text())
+    progress = read_progress(folder)
+    tail = lambda key: sum(progress[key][-10:]) / len(progress[key][-10:])
+    lines = [
+        f"# probe: {folder.name if folder.name != 'seed0' else folder.parent.name} (logs only; policy not committed)", "",
+        f"- algorithm `{cfg['algo']['algo']}`, seed {cfg['seed']}, commands vx {cfg['env']['command_vx_mps']} m/s, "
+        f"started from `{repo_relative(cfg['init_from']) if cfg.get('init_from') else None}`",
+        f"- {int(progress['iteration'][-1])} iterations, {progress['env_steps'][-1]:,.0f} environment steps, "
+        f"{progress['wall_s'][-1] / 3600:.2f} h on one core",
+        f"- last 10 iterations: speed / command {tail('speed_ratio'):.2f}, episode length {tail('episode_length_s'):.1f} s",
+        *constraint_lines(progress, cfg),
+        "- files: `config.json` (the last phase's configuration), `progress.csv`"
+        + (", `phases.json`" if (folder / "phases.json").exists() else ""),
+    ]
+    if notes:
+        lines += ["", notes]
+    (folder / "README.md").write_text("\n".join(lines) + "\n")
+    return folder / "README.md"
 
 
 def main(argv=None) -> int:
