@@ -29,11 +29,11 @@ def walked_plans():
     controller._solve = solve
     result = run_episode(controller, EpisodeConfig(duration_s=1.5, command=VelocityCommand.constant(0.15)))
     assert not result.fell
-    return controller.ccfg, plans
+    return controller.ccfg, plans, controller.centroidal.friction
 
 
 def test_the_plan_satisfies_its_discretized_dynamics_and_friction_cones(walked_plans):
-    cfg, plans = walked_plans
+    cfg, plans, mu = walked_plans
     assert len(plans) > 20
     for plan in plans:
         residual = rollout_residuals(plan)
@@ -41,7 +41,7 @@ def test_the_plan_satisfies_its_discretized_dynamics_and_friction_cones(walked_p
         f = plan.forces
         slack = 1e-6 * (1.0 + np.abs(f).max())
         assert (f[..., 2] >= -slack).all()
-        assert (np.abs(f[..., :2]) <= cfg.friction * f[..., 2:3] + slack).all()
+        assert (np.abs(f[..., :2]) <= mu * f[..., 2:3] + slack).all()
         assert (np.abs(f[~plan.contact]) <= slack).all()  # no force where the schedule has no contact
         assert (f[..., 2] <= cfg.max_normal_force_n + slack).all()
     # the schedule changes feet inside the horizon: the next footstep is part of the plan

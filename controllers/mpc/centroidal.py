@@ -44,9 +44,12 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 import pinocchio as pin
+import scipy.sparse as sp
 
 from controllers.mpc.controller import MpcConfig, MpcController
 from controllers.mpc.dcm import GRAVITY
+from controllers.wbc.inplace import OsqpFixedSparse
+from controllers.wbc.qp import cross
 
 N_POINTS = 4
 STATE = 12
@@ -65,10 +68,11 @@ class CentroidalConfig:
     """Knot spacing (s); horizon = knots x knot_s."""
     solver: str = "osqp"
     """CasADi conic plugin: osqp, qpoases, proxqp, hpipm, daqp, highs or qrqp."""
+    in_place: bool = True
+    """osqp: one OSQP workspace, updated in place and warm-started (False: CasADi's conic
+    interface, which sets OSQP up anew at every solve: 2-3x slower, the same QP)."""
     tolerance: float = 1e-4
     """Absolute / relative tolerance of OSQP (polished) and PROXQP: at 1e-6 OSQP took 23 ms a solve, at 1e-4 5 ms."""
-    friction: float = 0.5
-    """Friction coefficient of the linearized cones (the whole-body QP's)."""
     max_normal_force_n: float = 150.0
     """Upper bound of each contact point's normal force (N)."""
     velocity_weight: tuple = (50.0, 5.0, 50.0)
@@ -139,8 +143,9 @@ def rollout_residuals(plan: CentroidalPlan) -> np.ndarray:
 class CentroidalQP:
     """The MPC's QP, built once with CasADi; ``solve`` fills in the parameters."""
 
-    def __init__(self, cfg: CentroidalConfig, mass_kg: float):
-        self.cfg, self.mass = cfg, mass_kg
+    def __init__(self, cfg: CentroidalConfig, mass_kg: float, friction: float):
+        """friction: mu of the linearized cones (the whole-body QP's, ``WbcConfig.friction``)."""
+        self.cfg, self.mass, self.friction = cfg, mass_kg, friction
         N, dt = cfg.knots, cfg.knot_s
         X = ca.SX.sym("X", STATE, N + 1)
         F = ca.SX.sym("F", 3 * N_POINTS, N)
@@ -166,7 +171,7 @@ class CentroidalQP:
                              th + dt * (ca.mtimes(Iinv, L) - omega_des))
             eq.append(X[:, k + 1] - nxt)
         cone = []
-        mu = cfg.friction
+        mu = friction
         for k in range(N):
             for i in range(N_POINTS):
                 fx, fy, fz = F[3 * i, k], F[3 * i + 1, k], F[3 * i + 2, k]
@@ -198,7 +203,36 @@ class CentroidalQP:
         self.qp_data = ca.Function("centroidal_qp", [p], [H, g0, A, c0])
         self.solver = ca.conic("centroidal", cfg.solver, {"h": H.sparsity(), "a": A.sparsity()}, _solver_options(cfg.solver, cfg.tolerance))
         self.n_x = STATE * (N + 1)
+        self.fz = (self.n_x + np.arange(N)[:, None] * 3 * N_POINTS + 3 * np.arange(N_POINTS)[None, :] + 2).ravel()
+        """Indices of the normal forces in w, knot-major (N x 4)."""
         self._warm = None
+        self._in_place = None
+        if cfg.in_place and cfg.solver == "osqp":
+            self.qp_values = ca.Function("centroidal_qp_values", [p], [ca.vertcat(*H.nonzeros()), g0,
+                                                                      ca.vertcat(*A.nonzeros()), c0])
+            self._in_place = self._osqp_in_place(H.sparsity(), A.sparsity())
+
+    def reset(self) -> None:
+        """Forget the warm start."""
+        self._warm = None
+        if self._in_place is not None:
+            self._in_place.reset()
+
+    def _osqp_in_place(self, H_sparsity: ca.Sparsity, A_sparsity: ca.Sparsity) -> OsqpFixedSparse:
+        """OSQP on the upper triangle of H and on A with one bound row per normal force (the
+        only bounded variables): the index maps from CasADi's nonzeros to OSQP's data."""
+        def csc(sparsity: ca.Sparsity, data: np.ndarray) -> sp.csc_matrix:
+            return sp.csc_matrix((data, np.asarray(sparsity.row()), np.asarray(sparsity.colind())), shape=sparsity.shape)
+
+        H = csc(H_sparsity, np.arange(1.0, H_sparsity.nnz() + 1.0))
+        H_upper = sp.triu(H, format="csc")
+        self._H_upper = H_upper.data.astype(int) - 1  # positions in H's nonzeros
+        n_a = A_sparsity.nnz()
+        bounds = sp.csc_matrix((n_a + 1.0 + np.arange(len(self.fz)), (np.arange(len(self.fz)), self.fz)),
+                               shape=(len(self.fz), self.n_w))
+        A = sp.vstack([csc(A_sparsity, np.arange(1.0, n_a + 1.0)), bounds], format="csc")
+        self._A_rows = A.data.astype(int) - 1  # positions in [A's nonzeros, 1 per bound row]
+        return OsqpFixedSparse(H_upper, A, self.cfg.tolerance)
 
     def solve(self, x0, cbar, points, contact, vref, zref, omega_des, inertia_inv, heading_rad, stand_weight,
               goal) -> tuple[np.ndarray | None, np.ndarray | None, str, float]:
@@ -210,15 +244,17 @@ class CentroidalQP:
                             vref.T.ravel(order="F"), [zref], omega_des, inertia_inv.ravel(order="F"),
                             [np.cos(heading_rad), np.sin(heading_rad)], [stand_weight], goal.T.ravel(order="F")])
         start = time.perf_counter()
+        f_max = np.where(contact, cfg.max_normal_force_n, 0.0).ravel()
+        if self._in_place is not None:
+            return self._solve_in_place(p, f_max, start)
         H, g, A, c0 = self.qp_data(p)
         c0 = np.asarray(c0).ravel()
         lba = np.concatenate([-c0[:self.n_eq], np.full(self.n_cone, -np.inf)])
         uba = np.concatenate([-c0[:self.n_eq], np.zeros(self.n_cone)])
         lbx = np.full(self.n_w, -np.inf)
         ubx = np.full(self.n_w, np.inf)
-        fz = self.n_x + np.arange(N)[:, None] * 3 * N_POINTS + 3 * np.arange(N_POINTS)[None, :] + 2  # (N, 4)
-        lbx[fz.ravel()] = 0.0
-        ubx[fz.ravel()] = np.where(contact, cfg.max_normal_force_n, 0.0).ravel()
+        lbx[self.fz] = 0.0
+        ubx[self.fz] = f_max
         args = dict(h=H, g=g, a=A, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
         if self._warm is not None:
             args.update(x0=self._warm[0], lam_a0=self._warm[1], lam_x0=self._warm[2])
@@ -233,11 +269,24 @@ class CentroidalQP:
         if not ok or sol is None or not np.all(np.isfinite(np.asarray(sol["x"]))):
             self._warm = None
             return None, None, status, elapsed
-        x = np.asarray(sol["x"]).ravel()
         self._warm = (sol["x"], sol["lam_a"], sol["lam_x"])
-        states = x[:self.n_x].reshape(N + 1, STATE)
-        forces = x[self.n_x:].reshape(N, N_POINTS, 3)
-        return states, forces, "solved", elapsed
+        return (*self._unpack(np.asarray(sol["x"]).ravel()), "solved", elapsed)
+
+    def _solve_in_place(self, p: np.ndarray, f_max: np.ndarray, start: float):
+        H, g, A, c0 = (np.asarray(v).ravel() for v in self.qp_values(p))
+        n_f = len(self.fz)
+        l = np.concatenate([-c0[:self.n_eq], np.full(self.n_cone, -np.inf), np.zeros(n_f)])
+        u = np.concatenate([-c0[:self.n_eq], np.zeros(self.n_cone), f_max])
+        res = self._in_place.solve(H[self._H_upper], g, np.concatenate([A, np.ones(n_f)])[self._A_rows], l, u)
+        elapsed = time.perf_counter() - start
+        if not res.found or not np.all(np.isfinite(res.x)):
+            self._in_place.reset()
+            return None, None, res.status, elapsed
+        return (*self._unpack(res.x), "solved", elapsed)
+
+    def _unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        N = self.cfg.knots
+        return x[:self.n_x].reshape(N + 1, STATE), x[self.n_x:].reshape(N, N_POINTS, 3)
 
 
 def _solver_options(plugin: str, tolerance: float) -> dict:
@@ -262,11 +311,12 @@ class CentroidalMpcController(MpcController):
         self.ccfg = cfg = dataclasses.replace(config or CentroidalConfig(), **overrides)
         super().__init__(cfg.walking)
         self.mass_kg = float(pin.computeTotalMass(self.robot.model))
-        self.centroidal = CentroidalQP(cfg, self.mass_kg)
+        self.centroidal = CentroidalQP(cfg, self.mass_kg, self.qp.cfg.friction)
         self.pin_data = self.robot.new_data()
 
     def reset(self, obs) -> None:
         super().reset(obs)
+        self.centroidal.reset()
         self.plan: CentroidalPlan | None = None
         self._solved_step: float | None = -1.0
         self.cstats = {"mpc_solves": 0, "mpc_failures": 0, "mpc_solve_time_s": []}
@@ -367,7 +417,7 @@ class CentroidalMpcController(MpcController):
         c_ref, v_ref, L_ref = (x[0] for x in self._plan_at(np.array([t])))
         com_acc = forces.sum(0) / self.mass_kg + np.array([0.0, 0.0, -GRAVITY])
         com_acc += cfg.com_kp * (c_ref - qp.com) + cfg.com_kd * (v_ref - qp.com_vel)
-        moment = np.cross(qp.p_points - qp.com, forces).sum(0)
+        moment = cross(qp.p_points - qp.com, forces).sum(0)
         L_now = self._momentum()
         ldot = moment + cfg.momentum_kd * (L_ref - L_now)
         self._balance_trace = dict(xi=None, cop=None, com_acc_des=com_acc.copy(), force_plan=forces.copy())

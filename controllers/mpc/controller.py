@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from controllers.mpc.dcm import StepConfig, omega, plan_footsteps
+from controllers.mpc.dcm import FootstepPlanner, StepConfig, omega
 from controllers.mpc.swing import hermite, swing_height
 from controllers.wbc.balance import arm_servo_torque, pd_hold_torque, qp_diagnostics
 from controllers.wbc.qp import WbcConfig, WholeBodyQP
@@ -37,7 +37,13 @@ class MpcConfig:
 
     control_period_s: float = 0.002
     plan_period_s: float = 0.02
-    solver: str = "osqp"
+    solver: str = WbcConfig.solver
+    """The whole-body QP's solver (``WbcConfig.solver``)."""
+    floor_friction: float | None = None
+    """Friction coefficient of the floor assumed by the whole-body QP (None: the simulation
+    model's foot-floor contact)."""
+    friction_margin: float = 0.5
+    """The friction pyramids use this fraction of ``floor_friction`` (``WbcConfig``)."""
     step_time_s: float = 0.22
     max_step_time_s: float = 0.30
     swing_apex_m: float = 0.035
@@ -140,8 +146,9 @@ class MpcController:
         self.index = RobotIndex.of(self.mj)
         self.robot = build_pinocchio(self.mj)
         self.leg_v = self.index.leg_dof
-        self.qp = WholeBodyQP(self.robot, self.leg_v, WbcConfig(solver=cfg.solver), joint_damping=self.mj.dof_damping.copy())
+        self.qp = WholeBodyQP(self.robot, self.leg_v, self.wbc_config(), joint_damping=self.mj.dof_damping.copy())
         self.step_cfg = StepConfig(step_time_s=cfg.step_time_s)
+        self.planner = FootstepPlanner(self.step_cfg)
         self.arm_ctrl = np.zeros(self.mj.nu)
         self.arm_ctrl[self.index.arm_act] = NOMINAL_ARM_Q
         self.trace: list[dict] | None = None
@@ -149,8 +156,17 @@ class MpcController:
         self.last_solution = None
         """The whole-body QP's solution of the last tick (torques, accelerations, forces)."""
 
+    def wbc_config(self) -> WbcConfig:
+        """The whole-body QP's configuration: solver and friction from ``MpcConfig``, the
+        floor's friction from the model when not given."""
+        cfg = self.cfg
+        return WbcConfig(solver=cfg.solver, floor_friction=cfg.floor_friction,
+                         friction_margin=cfg.friction_margin).resolved(self.mj)
+
     # ------------------------------------------------------------------ state
     def reset(self, obs: Observation) -> None:
+        self.qp.reset_solver()
+        self.planner.reset()
         self._update(obs)
         self.state = WalkingState(t0_s=obs.t_s, z_com_m=self.qp.com[2],
                                   yaw_des_rad=math.atan2(self.qp.R_base[1, 0], self.qp.R_base[0, 0]), stance=LEFT)
@@ -185,7 +201,7 @@ class MpcController:
         posture = cfg.posture_kp * (NOMINAL_LEG_Q - obs.q) - cfg.posture_kd * obs.qd
         tasks.append(qp.posture_task(self.leg_v, posture, cfg.posture_weight))
         tau_ext = arm_servo_torque(self.mj, self.index, self.qpos, self.qvel, self.arm_ctrl)
-        sol = self.last_solution = qp.solve(qp.build(tasks, stance_pts, tau_ext), tau_ext)
+        sol = self.last_solution = qp.solve_tasks(tasks, stance_pts, tau_ext)
         if self.trace is not None:
             self.trace.append(dict(t=t, stance=self.state.stance, **self._trace_balance(), com=qp.com.copy(),
                                    com_vel=qp.com_vel.copy(), target=None if self.state.target is None else self.state.target.copy(),
@@ -301,8 +317,8 @@ class MpcController:
             penalty = cfg.step_time_weight * (T_nom - duration) ** 2
             if penalty >= best_cost:  # costs are >= 0: no shorter step can win any more
                 break
-            plan = plan_footsteps(xi, self.foot_center(self.state.stance)[:2], self.state.stance == LEFT, duration - elapsed,
-                                  command[:2] + self.state.speed_correction, self.state.yaw_des_rad, self.step_cfg)
+            plan = self.planner.plan(xi, self.foot_center(self.state.stance)[:2], self.state.stance == LEFT, duration - elapsed,
+                                     command[:2] + self.state.speed_correction, self.state.yaw_des_rad)
             if plan.status == "solved" and plan.cost + penalty < best_cost:
                 best, best_cost, best_duration = plan, plan.cost + penalty, duration
         if best is None:
@@ -332,22 +348,21 @@ class MpcController:
         turn = self.state.yaw_des_rad - self.state.swing_start_yaw_rad  # the swing foot turns with the heading
         c, sn = math.cos(turn), math.sin(turn)
         t_left = max(T - elapsed, cfg.swing_min_replan_s)
-        tasks = []
-        for j, k in enumerate(self.foot_points(swing)):
-            goal = self.state.target + np.array([[c, -sn], [sn, c]]) @ (self.state.swing_start[j][:2] - start_center[:2])
-            p_ref, v_ref, a_ref = np.empty(3), np.empty(3), np.empty(3)
-            for ax in range(2):
-                p_ref[ax], v_ref[ax], a_ref[ax] = hermite(self.state.swing_ref[j][0][ax], self.state.swing_ref[j][1][ax], goal[ax],
-                                                          0.0, t_left, self.control_period_s)
-            self.state.swing_ref[j] = (p_ref[:2].copy(), v_ref[:2].copy())
-            p_ref[2], v_ref[2], a_ref[2] = self._swing_height(self.state.swing_start[j][2], elapsed, T)
-            p = self.qp.p_points[k]
-            vel = self.qp.J_points[k] @ self.v
-            acc = a_ref + cfg.swing_kp * (p_ref - p) + cfg.swing_kd * (v_ref - vel)
-            tasks.append(self.qp.point_task(k, acc, cfg.swing_weight))
-        return tasks
+        points = list(self.foot_points(swing))
+        start = np.array(self.state.swing_start)  # (2, 3) toe, heel at lift-off
+        goal = self.state.target + (start[:, :2] - start_center[:2]) @ np.array([[c, sn], [-sn, c]])  # rotated offsets
+        p_ref, v_ref, a_ref = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3))
+        p_ref[:, :2], v_ref[:, :2], a_ref[:, :2] = hermite(np.array([r[0] for r in self.state.swing_ref]),
+                                                           np.array([r[1] for r in self.state.swing_ref]), goal, 0.0,
+                                                           t_left, self.control_period_s)
+        self.state.swing_ref = [(p_ref[j, :2].copy(), v_ref[j, :2].copy()) for j in range(2)]
+        p_ref[:, 2], v_ref[:, 2], a_ref[:, 2] = self._swing_height(start[:, 2], elapsed, T)
+        vel = self.qp.J_points[points] @ self.v  # (2, 3)
+        acc = a_ref + cfg.swing_kp * (p_ref - self.qp.p_points[points]) + cfg.swing_kd * (v_ref - vel)
+        return [self.qp.point_task(k, acc[j], cfg.swing_weight) for j, k in enumerate(points)]
 
-    def _swing_height(self, z_start: float, elapsed: float, T: float) -> tuple[float, float, float]:
+    def _swing_height(self, z_start, elapsed: float, T: float) -> tuple:
+        """Height reference (position, velocity, acceleration) from ``z_start`` (a float or (k,))."""
         cfg = self.cfg
         z_ground = float(np.mean(self.qp.p_points[list(self.foot_points(self.state.stance)), 2]))
         return swing_height(z_start, z_ground, elapsed, T, cfg.swing_apex_m, cfg.swing_apex_time_s,

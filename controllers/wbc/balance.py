@@ -20,14 +20,13 @@ from sim.robot import (KD_LEG, KP_LEG, NOMINAL_ARM_Q, NOMINAL_LEG_Q, TORQUE_LIMI
 def arm_servo_torque(model: mujoco.MjModel, index: RobotIndex, qpos: np.ndarray, qvel: np.ndarray,
                      ctrl: np.ndarray) -> np.ndarray:
     """Generalized force of MuJoCo's arm position servos, (nv,) (zero outside the arm dofs)."""
+    act = index.arm_act
+    joints = model.actuator_trnid[act, 0]
+    qa, da = model.jnt_qposadr[joints], model.jnt_dofadr[joints]
+    kp, kv = model.actuator_gainprm[act, 0], -model.actuator_biasprm[act, 2]
+    force = kp * (ctrl[act] - qpos[qa]) - kv * qvel[da]
     tau = np.zeros(model.nv)
-    for a in index.arm_act:
-        j = model.actuator_trnid[a, 0]
-        qa, da = model.jnt_qposadr[j], model.jnt_dofadr[j]
-        kp, kv = model.actuator_gainprm[a, 0], -model.actuator_biasprm[a, 2]
-        force = kp * (ctrl[a] - qpos[qa]) - kv * qvel[da]
-        lo, hi = model.actuator_forcerange[a]
-        tau[da] = np.clip(force, lo, hi)
+    tau[da] = np.clip(force, model.actuator_forcerange[act, 0], model.actuator_forcerange[act, 1])
     return tau
 
 
@@ -50,7 +49,7 @@ class WbcBalanceController:
     kp = None
     kd = None
 
-    def __init__(self, control_period_s: float = 0.002, solver: str = "osqp", com_kp: float = 60.0,
+    def __init__(self, control_period_s: float = 0.002, solver: str = WbcConfig.solver, com_kp: float = 60.0,
                  com_kd: float = 12.0, ori_kp: float = 80.0, ori_kd: float = 12.0, posture_kp: float = 40.0,
                  posture_kd: float = 4.0, com_weight: float = 100.0, ori_weight: float = 10.0,
                  posture_weight: float = 0.1):
@@ -59,7 +58,7 @@ class WbcBalanceController:
         self.index = RobotIndex.of(self.mj)
         self.robot = build_pinocchio(self.mj)
         self.leg_v = self.index.leg_dof  # MuJoCo dof indices == Pinocchio v indices
-        self.qp = WholeBodyQP(self.robot, self.leg_v, WbcConfig(solver=solver), joint_damping=self.mj.dof_damping.copy())
+        self.qp = WholeBodyQP(self.robot, self.leg_v, WbcConfig(solver=solver).resolved(self.mj), joint_damping=self.mj.dof_damping.copy())
         self.gains = dict(com_kp=com_kp, com_kd=com_kd, ori_kp=ori_kp, ori_kd=ori_kd, posture_kp=posture_kp,
                           posture_kd=posture_kd, com_weight=com_weight, ori_weight=ori_weight,
                           posture_weight=posture_weight)
@@ -68,6 +67,7 @@ class WbcBalanceController:
         self.stats = {"solves": 0, "failures": 0, "solve_time_s": []}
 
     def reset(self, obs: Observation) -> None:
+        self.qp.reset_solver()
         priv = obs.privileged
         q, v = q_from_mujoco(priv.qpos), v_from_mujoco(priv.qpos, priv.qvel)
         self.qp.update(q, v)
@@ -86,8 +86,7 @@ class WbcBalanceController:
         tasks = [qp.com_task(com_acc, g["com_weight"]), qp.upright_task(g["ori_kp"], g["ori_kd"], g["ori_weight"]),
                  qp.posture_task(self.leg_v, posture, g["posture_weight"])]
         tau_ext = arm_servo_torque(self.mj, self.index, priv.qpos, priv.qvel, self.arm_ctrl)
-        problem = qp.build(tasks, np.ones(4, dtype=bool), tau_ext)
-        sol = qp.solve(problem, tau_ext)
+        sol = qp.solve_tasks(tasks, np.ones(4, dtype=bool), tau_ext)
         self.stats["solves"] += 1
         self.stats["solve_time_s"].append(sol.solve_time_s)
         if not sol.ok:
