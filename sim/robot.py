@@ -47,11 +47,23 @@ def model_path() -> Path:
     return MODEL_FILE
 
 
-def load_model(timestep_s: float = 0.001) -> mujoco.MjModel:
-    """Compile the BRUCE model, with the physics timestep (default 1 kHz)."""
+def load_model(timestep_s: float = 0.001, without_sensors: tuple[str, ...] = ()) -> mujoco.MjModel:
+    """Compile the BRUCE model, with the physics timestep (default 1 kHz).
+
+    ``without_sensors``: names of sensors left out (the dynamics are the same; a caller that
+    reads none of them saves their cost at every step, e.g. the accelerometer's extra pass)."""
     if not timestep_s > 0:
         raise ValueError(f"timestep_s must be positive, got {timestep_s}")
-    model = mujoco.MjModel.from_xml_path(str(MODEL_FILE))
+    if without_sensors:
+        spec = mujoco.MjSpec.from_file(str(MODEL_FILE))
+        unknown = set(without_sensors) - {sensor.name for sensor in spec.sensors}
+        if unknown:
+            raise KeyError(f"no sensor named {', '.join(sorted(unknown))} in {MODEL_FILE.name}")
+        for sensor in [x for x in spec.sensors if x.name in without_sensors]:
+            spec.delete(sensor)
+        model = spec.compile()
+    else:
+        model = mujoco.MjModel.from_xml_path(str(MODEL_FILE))
     model.opt.timestep = timestep_s
     return model
 
@@ -69,11 +81,11 @@ class RobotIndex:
     foot_sites: np.ndarray  # (4,)
     floor_geom: int
     base_body: int
-    sens_quat: slice
-    sens_gyro: slice
-    sens_acc: slice
-    sens_pos: slice
-    sens_linvel: slice
+    sens_quat: slice | None  # None: compiled without it (load_model)
+    sens_gyro: slice | None
+    sens_acc: slice | None
+    sens_pos: slice | None
+    sens_linvel: slice | None
     sens_tau: slice
     sens_qd: slice
     sens_touch: slice
@@ -94,9 +106,12 @@ class RobotIndex:
         def aid(name):
             return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
 
-        def sensor_slice(first: str, count: int) -> slice:
+        def sensor_slice(first: str, count: int, optional: bool = False) -> slice | None:
+            """``optional``: None if the model was compiled without the sensor (load_model)."""
             sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, first)
             if sid < 0:
+                if optional:
+                    return None
                 raise KeyError(f"sensor {first!r} not in model")
             adr = int(model.sensor_adr[sid])
             width = int(sum(model.sensor_dim[sid : sid + count]))
@@ -123,11 +138,11 @@ class RobotIndex:
             base_quat=slice(qa + 3, qa + 7),
             base_linvel=slice(da, da + 3),
             base_angvel=slice(da + 3, da + 6),
-            sens_quat=sensor_slice("base_quat", 1),
-            sens_gyro=sensor_slice("base_gyro", 1),
-            sens_acc=sensor_slice("base_acc", 1),
-            sens_pos=sensor_slice("base_pos", 1),
-            sens_linvel=sensor_slice("base_linvel", 1),
+            sens_quat=sensor_slice("base_quat", 1, optional=True),
+            sens_gyro=sensor_slice("base_gyro", 1, optional=True),
+            sens_acc=sensor_slice("base_acc", 1, optional=True),
+            sens_pos=sensor_slice("base_pos", 1, optional=True),
+            sens_linvel=sensor_slice("base_linvel", 1, optional=True),
             sens_tau=sensor_slice("tau_hip_yaw_r", 10),
             sens_qd=sensor_slice("qd_hip_yaw_r", 10),
             sens_touch=sensor_slice("touch_toe_r", 4),

@@ -109,3 +109,36 @@ def test_mean_velocity_follows_the_base_velocity_over_a_gait_cycle():
     env._reset_envs(np.array([1]))
     assert env.mean_vel_xy[1].tolist() == [0.0, 0.0] and env.mean_vel_xy[0, 0] > 0
     env.close()
+
+
+def test_the_training_model_without_the_imu_sensors_steps_the_same_robot():
+    """The environment compiles the model without the sensors it never reads: every state and every
+    sensor it does read must match the full model's, step for step, bit for bit."""
+    import mujoco
+
+    from controllers.eco_policy.training.env import UNREAD_SENSORS
+    from sim.robot import RobotIndex, load_model, nominal_qpos, set_leg_actuation
+
+    models = [load_model(0.002), load_model(0.002, without_sensors=UNREAD_SENSORS)]
+    assert models[1].nsensordata < models[0].nsensordata
+    rng = np.random.default_rng(0)
+    targets = NOMINAL_LEG_Q + 0.3 * rng.standard_normal((300, len(NOMINAL_LEG_Q)))
+    read = ("sens_tau", "sens_qd", "sens_touch", "sens_foot_pos", "sens_foot_vel", "sens_floor_contact",
+            "sens_self_contact")
+    runs = []
+    for model in models:
+        index = RobotIndex.of(model)
+        set_leg_actuation(model, "position", index=index)
+        data = mujoco.MjData(model)
+        data.qpos[:] = nominal_qpos(model)
+        states, sensors = [], []
+        for target in targets:
+            data.ctrl[index.leg_act] = target
+            mujoco.mj_step(model, data)
+            states.append(np.concatenate([data.qpos, data.qvel]))
+            sensors.append(np.concatenate([data.sensordata[getattr(index, f)] for f in read]))
+        runs.append((np.array(states), np.array(sensors)))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+    assert RobotIndex.of(models[1]).sens_acc is None
+    with pytest.raises(KeyError, match="no sensor named imu_typo"):
+        load_model(0.002, without_sensors=("imu_typo",))

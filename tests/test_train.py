@@ -177,6 +177,8 @@ def test_bench_prints_every_layer_and_the_machine_readable_last_line(capsys):
     bench_main(["--num-envs", "8", "--seconds", "0.05", "--iterations", "1", "--threads", "1"])
     lines = capsys.readouterr().out.strip().splitlines()
     assert any("physics ceiling" in ln for ln in lines) and any("one iteration:" in ln for ln in lines)
+    assert any(re.search(r"cores busy: collection \d\.\d\d, update \d\.\d\d of \d", ln) for ln in lines)
+    assert any(re.search(r"one update of the batch: fp32 [\d.]+ s, bf16 [\d.]+ s", ln) for ln in lines)
     assert re.fullmatch(r"whole loop 2 ms: \d+ policy steps/s, ratio \d+\.\d+ of the physics ceiling", lines[-1])
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import torch
 
 ALGORITHMS = ("ppo", "eco", "p3o", "ipo", "crpo")
+PRECISIONS = ("fp32", "bf16")
 
 
 def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_values: torch.Tensor,
@@ -143,10 +144,16 @@ class AlgoConfig:
     """Actor hidden layer sizes (the recipe's; the paper's 512-256-128)."""
     critic_hidden: tuple = (512, 256, 128)
     """Critic hidden layer sizes (the recipe's; the paper's 768-256-128)."""
+    precision: str = "fp32"
+    """Arithmetic of the update's actor and critic passes (forward and backward): fp32, or bf16
+    (autocast; master weights, normalizers, advantages, losses and the optimizer stay fp32).
+    bf16 pays only on a CPU with AMX or AVX512-BF16: without them it ran 3.3x slower."""
 
     def __post_init__(self):
         if self.algo not in ALGORITHMS:
             raise ValueError(f"unknown algorithm {self.algo!r}; choose from {', '.join(ALGORITHMS)}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"unknown precision {self.precision!r}; choose from {', '.join(PRECISIONS)}")
 
 
 @dataclass
@@ -265,6 +272,13 @@ class ConstrainedPPO:
             self.crpo_target = "reward"
 
     # ------------------------------------------------------------ the PPO update
+    def _forward(self, net: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
+        """``net(x)`` in the configured precision, returned in fp32."""
+        if self.cfg.precision == "fp32":
+            return net(x)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return net(x).float()
+
     def update(self, batch: Batch, energy_cost_w: float, mirror_cost: float, generator=None, actor_frozen: bool = False,
                bc_reference=None, bc_weight: float = 0.0) -> dict:
         """Run the epochs of minibatch updates; ``energy_cost_w`` / ``mirror_cost`` are this
@@ -288,9 +302,12 @@ class ConstrainedPPO:
         mb = max(1, size // cfg.num_minibatches)
         mirrored = cfg.use_mirror and self.mirror_obs is not None
         with torch.no_grad():  # the normalizers do not change during the update: normalize (and mirror) once
-            actor_in = self.policy.obs_norm(batch.obs)
             if mirrored:  # (2, B, obs): the states and their mirror images, one forward pass per minibatch
-                actor_in = torch.stack([actor_in, self.policy.obs_norm(self.mirror_obs(batch.obs))])
+                actor_in = batch.obs.new_empty((2, *batch.obs.shape))
+                self.policy.obs_norm(batch.obs, out=actor_in[0])
+                self.policy.obs_norm(self.mirror_obs(batch.obs), out=actor_in[1])
+            else:
+                actor_in = self.policy.obs_norm(batch.obs)
             critic_in = self.policy.critic_norm(batch.critic_obs)
         stats = {k: 0.0 for k in ("loss_policy", "loss_value", "entropy", "approx_kl", "clip_fraction", "mirror_loss")}
         updates = 0
@@ -299,11 +316,11 @@ class ConstrainedPPO:
             for start in range(0, size - mb + 1, mb):
                 i = perm[start : start + mb]
                 if mirrored:
-                    both = self.policy.actor(actor_in[:, i].reshape(2 * len(i), -1))
+                    both = self._forward(self.policy.actor, actor_in[:, i].reshape(2 * len(i), -1))
                     mean, mean_of_mirror = both[: len(i)], both[len(i):]
                     mirror = ((mean.detach() - self.mirror_action(mean_of_mirror)) ** 2).sum(-1).mean()
                 else:
-                    mean, mirror = self.policy.actor(actor_in[i]), actor_in.new_zeros(())
+                    mean, mirror = self._forward(self.policy.actor, actor_in[i]), actor_in.new_zeros(())
                 std = self.policy.log_std.exp().expand_as(mean)
                 dist = torch.distributions.Normal(mean, std, validate_args=False)
                 log_prob = dist.log_prob(batch.actions[i]).sum(-1)
@@ -320,7 +337,7 @@ class ConstrainedPPO:
                 if actor_frozen:
                     loss_pi = loss_pi * 0.0
 
-                value = self.policy.critic(critic_in[i]).squeeze(-1)
+                value = self._forward(self.policy.critic, critic_in[i]).squeeze(-1)
                 if actor_frozen:  # a fresh critic warming up: clipped at +-0.2 around its old values, it
                     # needed ~40 iterations to reach returns of ~8 (explained variance 0.5 after 40)
                     loss_v = ((value - batch.returns[i]) ** 2).mean()
@@ -328,7 +345,7 @@ class ConstrainedPPO:
                     v_clipped = batch.values[i] + (value - batch.values[i]).clamp(-cfg.value_clip, cfg.value_clip)
                     loss_v = torch.max((value - batch.returns[i]) ** 2, (v_clipped - batch.returns[i]) ** 2).mean()
                 if batch.cost_returns is not None and len(self.policy.cost_critics):
-                    cost_value = self.policy.cost_critics[0](critic_in[i]).squeeze(-1)
+                    cost_value = self._forward(self.policy.cost_critics[0], critic_in[i]).squeeze(-1)
                     loss_v = loss_v + ((cost_value - batch.cost_returns[i]) ** 2).mean()
                 entropy = dist.entropy().sum(-1).mean()
                 loss = loss_pi + cfg.value_coef * loss_v - (0.0 if actor_frozen else cfg.entropy_coef) * entropy

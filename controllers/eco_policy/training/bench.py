@@ -11,13 +11,16 @@ For 2 ms and 1 ms physics, with every term on (randomization, pushes, observatio
 - the whole training iteration (collection and the ECO update with its mirror cost).
 
 It prints the time split of the timed iterations as the trainer measures it (mujoco.rollout,
-the rest of the environment, inference, the update, the rest); the last line reads
-``whole loop 2 ms: <N> policy steps/s, ratio <R> of the physics ceiling``.
+the rest of the environment, inference, the update, the rest), the cores that collection and
+update kept busy (CPU time of all threads per wall-clock second), and one update of the same
+batch in fp32 and in bf16 (``--algo.precision``) with the CPU's bf16 instructions; the last line
+reads ``whole loop 2 ms: <N> policy steps/s, ratio <R> of the physics ceiling``.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import os
 import tempfile
@@ -28,6 +31,8 @@ import mujoco
 import numpy as np
 import torch
 
+from controllers.eco_policy import spec
+from controllers.eco_policy.training.algorithms import ConstrainedPPO
 from controllers.eco_policy.training.env import BruceVecEnv
 from controllers.eco_policy.training.cli import build_config, make_parser
 from controllers.eco_policy.training.trainer import Trainer, make_policy
@@ -74,7 +79,29 @@ def env_rate(env: BruceVecEnv, policy, seconds: float) -> float:
     return _timed(step, seconds) * env.num_envs
 
 
-def bench(physics_dt_s: float, num_envs: int, seconds: float, iterations: int, threads: int) -> dict:
+def bf16_instructions() -> str:
+    """The CPU's matrix / vector bf16 support as Linux reports it ("" elsewhere)."""
+    try:
+        flags = set(Path("/proc/cpuinfo").read_text().split())
+    except OSError:
+        return ""
+    found = [f for f in ("amx_bf16", "avx512_bf16") if f in flags]
+    return ", ".join(found) if found else "none (no amx_bf16, no avx512_bf16)"
+
+
+def update_seconds(trainer: Trainer, batch, precision: str, repeats: int = 2) -> float:
+    """Seconds of one update of ``batch`` by a copy of the trainer's learner in ``precision``."""
+    algo = dataclasses.replace(trainer.cfg.algo, precision=precision)
+    learner = ConstrainedPPO(copy.deepcopy(trainer.policy), algo, spec.mirror_obs, spec.mirror_action)
+    learner.update(batch, algo.energy_limit_w, algo.mirror_limit)  # warm-up
+    start = time.perf_counter()
+    for _ in range(repeats):
+        learner.update(batch, algo.energy_limit_w, algo.mirror_limit)
+    return (time.perf_counter() - start) / repeats
+
+
+def bench(physics_dt_s: float, num_envs: int, seconds: float, iterations: int, threads: int,
+          precisions: bool = False) -> dict:
     # the trainer's own defaults (the recipe), with every robustness term on at full scale
     args = make_parser().parse_args(["--algo", "eco", "--robust", "--robust-start", "1", "--num-envs", str(num_envs),
                                      "--physics-dt", str(physics_dt_s), "--threads", str(threads),
@@ -92,14 +119,22 @@ def bench(physics_dt_s: float, num_envs: int, seconds: float, iterations: int, t
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, Path(tmp) / "run")
         trainer.step()  # warm-up
-        split = {}
+        split, cores = {}, {}
         start = time.perf_counter()
         for _ in range(iterations):
             trainer.step()
             for k, v in trainer.time_split.items():
                 split[k] = split.get(k, 0.0) + v / iterations
+            for k, v in trainer.cores_busy.items():
+                cores[k] = cores.get(k, 0.0) + v / iterations
         per_iteration_s = (time.perf_counter() - start) / iterations
+        out["cores_busy"] = cores
+        if precisions:
+            batch = trainer.collect()[0]
+            out["update_by_precision_s"] = {p: update_seconds(trainer, batch, p) for p in ("fp32", "bf16")}
         trainer.env.close()
+        if trainer.writer is not None:  # before its folder goes
+            trainer.writer.close()
     steps = cfg.steps_per_env * num_envs
     out["loop"] = steps / per_iteration_s
     out["split_s"] = {"physics (mujoco.rollout)": split["physics_s"],
@@ -121,7 +156,7 @@ def main(argv=None) -> None:
     torch.set_num_threads(args.threads)
     results = {}
     for dt in (0.002, 0.001):
-        r = results[dt] = bench(dt, args.num_envs, args.seconds, args.iterations, args.threads)
+        r = results[dt] = bench(dt, args.num_envs, args.seconds, args.iterations, args.threads, precisions=dt == 0.002)
         name = f"{dt * 1000:g} ms"
         print(f"physics {name}, {args.num_envs} envs, {args.threads} threads (policy steps/s):")
         for key, label in (("ceiling", "physics ceiling (mj_step x cores)"), ("rollout", "mujoco.rollout of the batch"),
@@ -131,6 +166,12 @@ def main(argv=None) -> None:
         total = split["iteration"]
         print("  one iteration: " + ", ".join(f"{k} {v:.2f} s ({100 * v / total:.0f} %)" for k, v in split.items()
                                               if k != "iteration") + f", total {total:.2f} s")
+        print("  cores busy: " + ", ".join(f"{k} {v:.2f}" for k, v in r["cores_busy"].items())
+              + f" of {len(os.sched_getaffinity(0))}")
+        if "update_by_precision_s" in r:
+            t = r["update_by_precision_s"]
+            print(f"  one update of the batch: fp32 {t['fp32']:.2f} s, bf16 {t['bf16']:.2f} s, bf16 / fp32 time "
+                  f"{t['bf16'] / t['fp32']:.2f} (CPU bf16 instructions: {bf16_instructions()})")
     r = results[0.002]
     print(f"whole loop 2 ms: {r['loop']:.0f} policy steps/s, ratio {r['loop'] / r['ceiling']:.3f} of the physics ceiling")
 

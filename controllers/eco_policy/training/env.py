@@ -38,6 +38,9 @@ from sim.robot import (
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL
 PUSH_CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+UNREAD_SENSORS = ("base_quat", "base_gyro", "base_acc", "base_pos", "base_linvel")
+"""The IMU sensors: the environment reads the base's state from qpos / qvel, and without them
+(the accelerometer needs an extra dynamics pass) a physics step took 8 % less time."""
 
 
 @dataclass(frozen=True)
@@ -119,7 +122,7 @@ class BruceVecEnv:
     def __init__(self, config: EnvConfig, seed: int = 0):
         self.cfg = config
         self.rng = np.random.default_rng(seed)
-        self.model = load_model(config.physics_dt_s)
+        self.model = load_model(config.physics_dt_s, without_sensors=UNREAD_SENSORS)
         self.index = idx = RobotIndex.of(self.model)
         set_leg_actuation(self.model, "position", index=idx)
         n = config.num_envs
@@ -337,8 +340,12 @@ class BruceVecEnv:
         assist = self.assist_scale > 0
         ctrl = self._controls(targets, push, assist)
         start = time.perf_counter()
-        states, sens = self._rollout.rollout(self.models, self.datas, self.state, ctrl,
-                                             control_spec=PUSH_CONTROL_SPEC if push or assist else CONTROL_SPEC)
+        sub = cfg.substeps
+        states, sens = np.empty((n, sub, self.nstate)), np.empty((n, sub, self.model.nsensordata))
+        # shapes and types are this class's own: skip the wrapper's per-model checks (7 % of the call)
+        self._rollout.rollout(self.models, self.datas, np.ascontiguousarray(self.state), ctrl,
+                              control_spec=PUSH_CONTROL_SPEC if push or assist else CONTROL_SPEC, skip_checks=True,
+                              nstep=sub, state=states, sensordata=sens)
         self.physics_s += time.perf_counter() - start
         self.state = states[:, -1].copy()
         self.targets = targets

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import ctypes
 import json
 import math
 import shutil
@@ -22,6 +23,22 @@ from controllers.eco_policy.training.config import TrainConfig, config_to_dict, 
 from controllers.eco_policy.training.env import BruceVecEnv
 from controllers.eco_policy.training.run_files import append_phase, append_progress, save_atomic, truncate_progress
 from controllers.eco_policy.training.storage import RolloutStorage
+
+
+def keep_freed_memory() -> None:
+    """Let glibc keep freed blocks up to 32 MB in the heap instead of unmapping them: every
+    large temporary of the loop (a (1024, 600) observation batch is 2.4 MB) was otherwise mapped
+    anew and page-faulted on first touch, which made the observation normalization 4x slower.
+    A no-op where the C library is not glibc."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(M_MMAP_THRESHOLD, 32 << 20)
+        libc.mallopt(M_TRIM_THRESHOLD, 1 << 30)
+    except (OSError, AttributeError):
+        pass
+
+
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
 
 
 def make_policy(cfg: TrainConfig, num_obs: int, num_critic_obs: int) -> ActorCritic:
@@ -44,6 +61,7 @@ class Trainer:
     def __init__(self, cfg: TrainConfig, out: Path, resume: bool = False):
         self.cfg, self.out = cfg, Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
+        keep_freed_memory()
         torch.manual_seed(cfg.seed)
         self.generator = torch.Generator().manual_seed(cfg.seed)
         self.env = BruceVecEnv(cfg.env, seed=cfg.seed)
@@ -178,11 +196,12 @@ class Trainer:
         return C.assist_scale(self.weight), C.reference_scale(self.weight)
 
     def step(self) -> dict:
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         self.trained_scales = self.env.assist_scale, self.env.reference_scale = self.scales()
         self.env.robust_scale = 1.0 if self.robust_scale is None else self.robust_scale
         weight = self.weight
         batch, stats, terms, gate = self.collect()
+        collect_s, collect_cpu_s = time.perf_counter() - start, time.process_time() - cpu_start
         gate_open = C.gate_open(gate, self.cfg.curriculum)
         if self.weight is not None:
             self.weight = C.next_weight(self.weight, gate, self.cfg.curriculum)
@@ -198,11 +217,15 @@ class Trainer:
         self.learner.multipliers_hold = ramping or (self.cfg.multipliers_after_curriculum and self.weight is not None
                                                     and weight > 0)
         bc_weight = self.cfg.bc_weight_at(self.iteration)
-        update_start = time.perf_counter()
+        update_start, update_cpu_start = time.perf_counter(), time.process_time()
         learn = self.learner.update(batch, stats["energy_cost_w"], mirror, generator=self.generator, actor_frozen=frozen,
                                     bc_reference=self.bc_reference, bc_weight=bc_weight)
         elapsed = time.perf_counter() - start
         self.time_split["update_s"] = time.perf_counter() - update_start
+        self.cores_busy = {"collection": collect_cpu_s / max(collect_s, 1e-9),
+                           "update": (time.process_time() - update_cpu_start) / max(self.time_split["update_s"], 1e-9)}
+        """CPU time of all the process's threads per wall-clock second in the last iteration's
+        collection and update: the number of cores they kept busy."""
         steps = self.cfg.steps_per_env * self.env.num_envs
         self.iteration += 1
         self.env_steps += steps
