@@ -7,7 +7,8 @@
 Each ``--vary NAME=V1,V2`` is a field of :class:`sim.physics.PhysicsVariation` (the harness
 applies it to the model it simulates, never to a controller's own model). By default the
 variations are swept one at a time around the nominal robot (which is always included);
-``--grid`` runs every combination instead. Every trial goes through the comparison's trial
+``--grid`` runs every combination instead (with two variations, also a heat map of the grid
+per controller: ``grid_<controller>.png``). Every trial goes through the comparison's trial
 machinery (parallel workers, one atomic JSON per trial under --out/trials, resume that
 reruns only trials whose settings or checkpoints changed), and the physics each trial ran
 with is recorded in it. Writes summary.json, table.md (falls, speed, power per controller and
@@ -72,8 +73,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--out", default=None, help="output folder (default: results/robustness-<timestamp>)")
     args = p.parse_args(argv)
     try:
-        variations = [parse_variation(v) for v in args.vary]
-        args.conditions = conditions(variations, args.grid)
+        args.variations = [parse_variation(v) for v in args.vary]
+        args.conditions = conditions(args.variations, args.grid)
     except (ValueError, TypeError) as exc:
         raise UsageError(str(exc))
     args.controller_names, args.fingerprints = parse_controllers(args.controllers)
@@ -149,6 +150,59 @@ def heatmaps(rows: list[dict], controllers: list[str], out: Path) -> list[Path]:
     return paths
 
 
+def grid_heatmaps(rows: list[dict], controllers: list[str], variations: list[tuple[str, list]], out: Path) -> list[Path]:
+    """With ``--grid`` over exactly two variations: per controller, the fall rate (colour) and the
+    speed error (text) on the grid of their values (rows: the first variation, columns: the
+    second; a nominal value is the model's)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (name_a, values_a), (name_b, values_b) = variations
+    paths = []
+    for ctrl in controllers:
+        mine = [r for r in rows if r["controller"] == ctrl]
+        fall = np.full((len(values_a), len(values_b)), np.nan)
+        text = np.full(fall.shape, "", dtype=object)
+        for i, va in enumerate(values_a):
+            for j, vb in enumerate(values_b):
+                want = PhysicsVariation(**{name_a: va, name_b: vb}).changes()
+                row = next((r for r in mine if r["physics"] == want), None)
+                if row is None:
+                    continue
+                fall[i, j] = row["falls"] / max(row["runs"], 1)
+                err = row["speed_error_pct"]
+                text[i, j] = f"{row['falls']}/{row['runs']}\n" + ("fell" if not math.isfinite(err) else f"{err:+.0f} %")
+        fig, ax = plt.subplots(figsize=(1.1 * len(values_b) + 2.2, 0.7 * len(values_a) + 1.3))
+        im = ax.imshow(np.nan_to_num(fall, nan=0.0), cmap="Reds", vmin=0, vmax=1, aspect="auto")
+        for i in range(len(values_a)):
+            for j in range(len(values_b)):
+                ax.text(j, i, text[i, j], ha="center", va="center", fontsize=8, color="white" if fall[i, j] > 0.6 else "black")
+        label = lambda v: "nominal" if v is None else f"{v:g}" if isinstance(v, float) else str(v)
+        ax.set_xticks(range(len(values_b)), [label(v) for v in values_b])
+        ax.set_yticks(range(len(values_a)), [label(v) for v in values_a])
+        ax.set_xlabel(name_b)
+        ax.set_ylabel(name_a)
+        ax.set_title(f"{ctrl}: falls / runs, speed error (colour: fall rate)", fontsize=9)
+        fig.colorbar(im, ax=ax, fraction=0.05)
+        fig.tight_layout()
+        path = out / f"grid_{''.join(ch if ch.isalnum() else '_' for ch in ctrl)}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def first_falls(rows: list[dict], controllers: list[str]) -> str:
+    """Per controller, the conditions with at least one fall (the table's summary line)."""
+    lines = []
+    for ctrl in controllers:
+        bad = [r["condition"] for r in rows if r["controller"] == ctrl and r["falls"]]
+        lines.append(f"- {ctrl}: " + ("no fall" if not bad else "falls at " + "; ".join(bad)))
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     try:
         args = parse_args(argv)
@@ -184,9 +238,12 @@ def main(argv=None) -> int:
     run_trials(todo, jobs=args.jobs, desc="robustness", on_result=on_result)
     rows = write(current())
     figures = heatmaps(rows, args.controller_names, out)
+    if args.grid and len(args.variations) == 2:
+        figures += grid_heatmaps(rows, args.controller_names, args.variations, out)
     with open(out / "table.md", "a") as fh:
-        fh.write("\n" + "".join(f"![{p.stem}]({p.name})\n" for p in figures))
+        fh.write("\n" + first_falls(rows, args.controller_names) + "\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in figures))
     print(format_table(rows))
+    print(first_falls(rows, args.controller_names))
     print(f"results written to {out}/ (summary.json, table.md, {', '.join(p.name for p in figures)})")
     return 0
 

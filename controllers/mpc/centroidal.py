@@ -66,6 +66,9 @@ class CentroidalConfig:
     """Horizon knots (force intervals)."""
     knot_s: float = 0.02
     """Knot spacing (s); horizon = knots x knot_s."""
+    solve_period_s: float | None = 0.01
+    """The MPC is solved this often (s) and at every touchdown (None: with the footstep plan,
+    ``walking.plan_period_s``)."""
     solver: str = "osqp"
     """CasADi conic plugin: osqp, qpoases, proxqp, hpipm, daqp, highs or qrqp."""
     in_place: bool = True
@@ -313,6 +316,8 @@ class CentroidalMpcController(MpcController):
         self.mass_kg = float(pin.computeTotalMass(self.robot.model))
         self.centroidal = CentroidalQP(cfg, self.mass_kg, self.qp.cfg.friction)
         self.pin_data = self.robot.new_data()
+        period = cfg.walking.plan_period_s if cfg.solve_period_s is None else cfg.solve_period_s
+        self.solve_every = max(1, int(round(period / cfg.walking.control_period_s)))
 
     def reset(self, obs) -> None:
         super().reset(obs)
@@ -406,7 +411,7 @@ class CentroidalMpcController(MpcController):
         if elapsed is None and not cfg.mpc_while_standing:
             return super()._balance_tasks(t, elapsed, stance_pts)
         step_key = st.step_start_s
-        if self.plan is None or st.ticks % self.plan_every == 0 or step_key != self._solved_step:
+        if self.plan is None or st.ticks % self.solve_every == 0 or step_key != self._solved_step:
             self._solve(t, elapsed)
             self._solved_step = step_key
         if self.plan is None:  # the MPC failed: the DCM law for this tick
