@@ -241,3 +241,15 @@ def test_vectorized_swing_tasks_equal_the_per_point_loop():
     controller._swing_tasks = swing_tasks
     run_episode(controller, EpisodeConfig(duration_s=1.5, command=VelocityCommand.constant(vx=0.15, yaw_rate=0.3)))
     assert len(checked) > 100 and max(checked) < 1e-12
+
+
+def test_both_walkers_plan_with_the_floor_friction_they_are_given():
+    from controllers.mpc.controller import MpcConfig, MpcController
+
+    default = CentroidalMpcController()
+    assert default.qp.cfg.friction == default.centroidal.friction == pytest.approx(0.5)
+    told = CentroidalMpcController(walking=MpcConfig(floor_friction=0.3, friction_margin=0.6))
+    assert told.qp.cfg.friction == told.centroidal.friction == pytest.approx(0.18)
+    rows = told.qp.rows.friction
+    assert (np.isclose(told.qp._C[rows], -0.18).sum(axis=1) == 1).all()  # every pyramid row: -mu f_z
+    assert MpcController(floor_friction=0.7).qp.cfg.friction == pytest.approx(0.35)
