@@ -6,6 +6,7 @@ For 2 ms and 1 ms physics, with every term on (randomization, pushes, observatio
 
 - physics ceiling: plain ``mj_step`` of the training model on standing robots in one thread,
   times the cores this process may use, as policy steps (physics steps / substeps);
+- the same physics on all cores at once (what the ceiling loses when every core works);
 - ``mujoco.rollout`` of the whole batch (the environment's own call, constant controls);
 - the environment: ``BruceVecEnv.step`` with the policy's inference;
 - the whole training iteration (collection and the ECO update with its mirror cost).
@@ -30,6 +31,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import torch
+from mujoco import rollout
 
 from controllers.eco_policy import spec
 from controllers.eco_policy.training.algorithms import ConstrainedPPO
@@ -57,6 +59,21 @@ def physics_ceiling(env: BruceVecEnv, seconds: float, cores: int) -> float:
     per_call = 100
     rate = _timed(lambda: [mujoco.mj_step(model, data) for _ in range(per_call)], seconds) * per_call
     return rate * cores / env.cfg.substeps
+
+
+def parallel_physics_rate(env: BruceVecEnv, seconds: float, cores: int) -> float:
+    """Policy steps/s of physics on all ``cores`` at once: one long trajectory of the standing
+    robot per thread in ``mujoco.rollout`` (no Python between steps). Below the ceiling by what
+    the machine loses when both cores work (shared caches, memory, clock)."""
+    steps = 2000
+    ctrl = np.zeros((cores, steps, env.model.nu))
+    ctrl[:, :, env.index.leg_act] = env.targets[0]
+    ctrl[:, :, env.index.arm_act] = env.arm_ctrl
+    state = np.repeat(env.nominal_state[None], cores, axis=0)
+    with rollout.Rollout(nthread=cores) as pool:
+        datas = [mujoco.MjData(env.model) for _ in range(cores)]
+        rate = _timed(lambda: pool.rollout(env.model, datas, state, ctrl, chunk_size=1), seconds)
+    return rate * cores * steps / env.cfg.substeps
 
 
 def rollout_rate(env: BruceVecEnv, seconds: float) -> float:
@@ -89,6 +106,44 @@ def bf16_instructions() -> str:
     return ", ".join(found) if found else "none (no amx_bf16, no avx512_bf16)"
 
 
+def core_times() -> dict[str, tuple[int, int]]:
+    """(busy, total) clock ticks of each CPU since boot, from /proc/stat ({} elsewhere)."""
+    try:
+        lines = Path("/proc/stat").read_text().splitlines()
+    except OSError:
+        return {}
+    out = {}
+    for line in lines:
+        name, *ticks = line.split()
+        if name.startswith("cpu") and name != "cpu":
+            t = [int(x) for x in ticks]
+            out[name] = (sum(t) - t[3] - t[4], sum(t))  # idle and iowait are not busy
+    return out
+
+
+class CoreUse:
+    """Busy share of each CPU during the calls of the wrapped functions (the whole machine's, so
+    measure on an otherwise idle one)."""
+
+    def __init__(self):
+        self.busy, self.total = {}, {}
+
+    def wrap(self, fn):
+        def wrapped(*args, **kwargs):
+            before = core_times()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                for cpu, (busy, total) in core_times().items():
+                    if cpu in before:
+                        self.busy[cpu] = self.busy.get(cpu, 0) + busy - before[cpu][0]
+                        self.total[cpu] = self.total.get(cpu, 0) + total - before[cpu][1]
+        return wrapped
+
+    def shares(self) -> dict[str, float]:
+        return {cpu: self.busy[cpu] / max(self.total[cpu], 1) for cpu in sorted(self.busy)}
+
+
 def update_seconds(trainer: Trainer, batch, precision: str, repeats: int = 2) -> float:
     """Seconds of one update of ``batch`` by a copy of the trainer's learner in ``precision``."""
     algo = dataclasses.replace(trainer.cfg.algo, precision=precision)
@@ -113,12 +168,16 @@ def bench(physics_dt_s: float, num_envs: int, seconds: float, iterations: int, t
     env = BruceVecEnv(env_cfg, seed=0)
     env.reset()
     policy = make_policy(cfg, env.num_obs, env.num_critic_obs)
-    out = {"ceiling": physics_ceiling(env, seconds, cores), "rollout": rollout_rate(env, seconds)}
+    out = {"ceiling": physics_ceiling(env, seconds, cores), "parallel": parallel_physics_rate(env, seconds, cores),
+           "rollout": rollout_rate(env, seconds)}
     out["env"] = env_rate(env, policy, seconds)
     env.close()
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, Path(tmp) / "run")
         trainer.step()  # warm-up
+        use = {"collection": CoreUse(), "update": CoreUse()}
+        trainer.collect = use["collection"].wrap(trainer.collect)
+        trainer.learner.update = use["update"].wrap(trainer.learner.update)
         split, cores = {}, {}
         start = time.perf_counter()
         for _ in range(iterations):
@@ -129,6 +188,7 @@ def bench(physics_dt_s: float, num_envs: int, seconds: float, iterations: int, t
                 cores[k] = cores.get(k, 0.0) + v / iterations
         per_iteration_s = (time.perf_counter() - start) / iterations
         out["cores_busy"] = cores
+        out["core_use"] = {phase: u.shares() for phase, u in use.items()}
         if precisions:
             batch = trainer.collect()[0]
             out["update_by_precision_s"] = {p: update_seconds(trainer, batch, p) for p in ("fp32", "bf16")}
@@ -159,7 +219,8 @@ def main(argv=None) -> None:
         r = results[dt] = bench(dt, args.num_envs, args.seconds, args.iterations, args.threads, precisions=dt == 0.002)
         name = f"{dt * 1000:g} ms"
         print(f"physics {name}, {args.num_envs} envs, {args.threads} threads (policy steps/s):")
-        for key, label in (("ceiling", "physics ceiling (mj_step x cores)"), ("rollout", "mujoco.rollout of the batch"),
+        for key, label in (("ceiling", "physics ceiling (mj_step x cores)"),
+                           ("parallel", "mj_step on all cores at once"), ("rollout", "mujoco.rollout of the batch"),
                            ("env", "environment + inference"), ("loop", "whole training iteration")):
             print(f"  {label:36s} {r[key]:9.0f}   ratio to ceiling {r[key] / r['ceiling']:.3f}")
         split = r["split_s"]
@@ -168,6 +229,10 @@ def main(argv=None) -> None:
                                               if k != "iteration") + f", total {total:.2f} s")
         print("  cores busy: " + ", ".join(f"{k} {v:.2f}" for k, v in r["cores_busy"].items())
               + f" of {len(os.sched_getaffinity(0))}")
+        for phase, shares in r["core_use"].items():
+            if shares:
+                print(f"  use of each CPU during the {phase} (whole machine): "
+                      + ", ".join(f"{cpu} {100 * v:.0f} %" for cpu, v in shares.items()))
         if "update_by_precision_s" in r:
             t = r["update_by_precision_s"]
             print(f"  one update of the batch: fp32 {t['fp32']:.2f} s, bf16 {t['bf16']:.2f} s, bf16 / fp32 time "
