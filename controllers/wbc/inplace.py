@@ -123,13 +123,15 @@ class ProxqpInPlace:
     ``eq_rows``: the rows that are equalities or free (l = u, or both infinite); they go to
     ProxQP's equality block (a free row as 0 = 0), the rest to its inequalities. With every row
     as an inequality (l = u for the equalities), 2 % of the walking QPs were reported primal
-    infeasible. Settings as the ``qpsolvers`` path: ``eps_abs = eps`` (``eps_rel`` 0)."""
+    infeasible. Settings as the ``qpsolvers`` path: ``eps_abs = eps`` (``eps_rel`` 0), except
+    ``max_iter``: ProxQP's default of 10000 let one QP of a robot already falling (a push sweep's
+    trial) run for minutes; walking QPs take at most 20 iterations (3 on average)."""
 
-    def __init__(self, n: int, m: int, eps: float, eq_rows: np.ndarray | None = None):
+    def __init__(self, n: int, m: int, eps: float, eq_rows: np.ndarray | None = None, max_iter: int = 1000):
         import proxsuite
 
         self._proxqp = proxsuite.proxqp
-        self.n, self.m, self.eps = n, m, eps
+        self.n, self.m, self.eps, self.max_iter = n, m, eps, max_iter
         self.eq_rows = np.zeros(0, int) if eq_rows is None else np.asarray(eq_rows, int)
         self.in_rows = np.setdiff1d(np.arange(m), self.eq_rows)
         self._qp = None
@@ -139,7 +141,7 @@ class ProxqpInPlace:
         self._qp, self._warm = None, None
 
     def __deepcopy__(self, memo):
-        other = ProxqpInPlace(self.n, self.m, self.eps, self.eq_rows)
+        other = ProxqpInPlace(self.n, self.m, self.eps, self.eq_rows, self.max_iter)
         other._warm = None if self._warm is None else tuple(w.copy() for w in self._warm)
         return other
 
@@ -171,6 +173,7 @@ class ProxqpInPlace:
         self._qp = proxqp.dense.QP(self.n, len(self.eq_rows), len(self.in_rows))
         self._qp.settings.eps_abs = self.eps
         self._qp.settings.eps_rel = 0.0
+        self._qp.settings.max_iter = self.max_iter
         self._qp.settings.verbose = False
         self._qp.init(P, q, A, b, C, l, u)
         if warm is None:
