@@ -64,11 +64,11 @@ PAIRWISE_METRICS = (("power_mean_w", "power [W]"), ("speed_mean_mps", "speed [m/
 ALPHA = 0.05
 """Significance level of the pairwise tests."""
 TEST_NAME = "Welch's two-sided t-test (unequal variances; scipy.stats.ttest_ind(equal_var=False))"
-REAL_TIME_FACTOR = {"mpc": 0.85, "centroidal_mpc": 0.6, "mpc_pd": 0.8, "wbc_balance": 1.0, "policy": 12.0,
+REAL_TIME_FACTOR = {"mpc": 1.7, "centroidal_mpc": 1.1, "mpc_pd": 0.8, "wbc_balance": 1.0, "policy": 12.0,
                     "stand": 30.0, "zero": 30.0}
-"""Simulated seconds per second of one worker's CPU time (5 s episodes at 0.1 m/s, varied condition,
-controller creation included, on this 2-core machine; ``mpc`` agrees with the 0.6-0.9 of
-controllers/mpc/README.md), for the estimate printed before a run. Learned controllers and
+"""Simulated seconds per second of one worker's CPU time (5 s episodes at 0.1 m/s, controller
+creation included, on this 2-core machine, 2026-12-17: ``mpc`` 1.72-1.73, ``centroidal_mpc``
+1.11-1.12 after issue 26's in-place QPs), for the estimate printed before a run. Learned controllers and
 ``LABEL=CHECKPOINT`` count as "policy"; any other controller: 1.0."""
 WORKER_START_S = 5.0
 """Start-up of one worker process (imports, model, first controller), for the same estimate."""
