@@ -147,7 +147,8 @@ class AlgoConfig:
     precision: str = "fp32"
     """Arithmetic of the update's actor and critic passes (forward and backward): fp32, or bf16
     (autocast; master weights, normalizers, advantages, losses and the optimizer stay fp32).
-    bf16 pays only on a CPU with AMX or AVX512-BF16: without them (this project's 2-core machine) one update took 3.0x as long."""
+    bf16 pays only on a CPU with AMX or AVX512-BF16: without them (this project's 2-core
+    machine) one update took 3.0x as long (docs/throughput.md)."""
 
     def __post_init__(self):
         if self.algo not in ALGORITHMS:

@@ -342,7 +342,7 @@ class BruceVecEnv:
         start = time.perf_counter()
         sub = cfg.substeps
         states, sens = np.empty((n, sub, self.nstate)), np.empty((n, sub, self.model.nsensordata))
-        # shapes and types are this class's own: skip the wrapper's per-model checks (7 % of the call)
+        # shapes and types are this class's own: skip the wrapper's checks of each of the N models
         self._rollout.rollout(self.models, self.datas, np.ascontiguousarray(self.state), ctrl,
                               control_spec=PUSH_CONTROL_SPEC if push or assist else CONTROL_SPEC, skip_checks=True,
                               nstep=sub, state=states, sensordata=sens)

@@ -25,6 +25,9 @@ from controllers.eco_policy.training.run_files import append_phase, append_progr
 from controllers.eco_policy.training.storage import RolloutStorage
 
 
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
+
+
 def keep_freed_memory() -> None:
     """Let glibc keep freed blocks up to 32 MB in the heap instead of unmapping them: every
     large temporary of the loop (a (1024, 600) observation batch is 2.4 MB) was otherwise mapped
@@ -36,9 +39,6 @@ def keep_freed_memory() -> None:
         libc.mallopt(M_TRIM_THRESHOLD, 1 << 30)
     except (OSError, AttributeError):
         pass
-
-
-M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
 
 
 def make_policy(cfg: TrainConfig, num_obs: int, num_critic_obs: int) -> ActorCritic:
