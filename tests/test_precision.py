@@ -12,10 +12,10 @@ import pytest
 import torch
 
 from controllers.eco_policy import spec
-from controllers.eco_policy.networks import ActorCritic
 from controllers.eco_policy.train import main as train_main
-from controllers.eco_policy.training.algorithms import AlgoConfig, Batch, ConstrainedPPO
+from controllers.eco_policy.training.algorithms import AlgoConfig, ConstrainedPPO
 from tests.test_cmdp import mean_tail, solve
+from tests.test_update import policy_and_batch
 
 SMALL = ["--num-envs", "64", "--steps-per-env", "24", "--actor-hidden", "32", "32", "--critic-hidden", "32", "32",
          "--no-progress", "--threads", "1"]
@@ -33,19 +33,7 @@ def test_bf16_reaches_the_cmdp_optimum_and_multiplier_of_fp32():
 
 
 def test_one_bf16_update_moves_the_parameters_as_fp32_does():
-    g = torch.Generator().manual_seed(0)
-    torch.manual_seed(0)
-    obs_n, critic_n, samples = 3 * spec.OBS_FRAME, 70, 4096
-    policy = ActorCritic(obs_n, critic_n, spec.ACTIONS, (64, 32), (64, 32), init_std=0.5)
-    policy.obs_norm.update(torch.randn(512, obs_n, generator=g) * 2 + 1)
-    policy.critic_norm.update(torch.randn(512, critic_n, generator=g))
-    obs, critic_obs = torch.randn(samples, obs_n, generator=g), torch.randn(samples, critic_n, generator=g)
-    with torch.no_grad():
-        dist = policy.distribution(obs)
-        actions = dist.mean + dist.stddev * torch.randn(dist.mean.shape, generator=g)
-        batch = Batch(obs, critic_obs, actions, dist.log_prob(actions).sum(-1), policy.value(critic_obs),
-                      torch.randn(samples, generator=g), torch.randn(samples, generator=g),
-                      torch.randn(samples, generator=g))
+    policy, batch = policy_and_batch(4096)
     before = torch.nn.utils.parameters_to_vector(policy.parameters()).detach().clone()
     moved = {}
     for precision in ("fp32", "bf16"):
@@ -59,7 +47,15 @@ def test_one_bf16_update_moves_the_parameters_as_fp32_does():
     assert moved["bf16"].norm() == pytest.approx(float(moved["fp32"].norm()), rel=0.05)
 
 
-def test_a_short_bf16_training_run_follows_the_fp32_curve(tmp_path):
+@pytest.fixture
+def torch_threads():
+    """The trainer sets torch's thread count for the process: give the next tests theirs back."""
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_a_short_bf16_training_run_follows_the_fp32_curve(tmp_path, torch_threads):
     """Same seed, 12 iterations of 64 robots: at every iteration the reward per step stays within
     4 % of fp32's, the energy cost within 8 % and the action std within 1 % (measured: 2.0 %,
     3.3 %, 0.5 %; fp32 with seeds 3 and 4 differed by 5.1 %, 17.8 % and 0.9 %)."""

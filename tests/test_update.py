@@ -47,20 +47,26 @@ def reference_update(learner: ConstrainedPPO, batch: Batch, energy_w: float, mir
             learner.adapt_learning_rate(((ratio - 1.0) - log_ratio).mean().item())  # the schedule is not under test
 
 
-@pytest.mark.parametrize("algo", ["eco", "ppo"])
-def test_one_update_matches_the_plain_formulation(algo):
+def policy_and_batch(samples: int = SAMPLES) -> tuple[ActorCritic, Batch]:
+    """A small policy with fitted normalizers and a batch of its own actions on random states."""
     g = torch.Generator().manual_seed(0)
     torch.manual_seed(0)
     policy = ActorCritic(OBS, CRITIC_OBS, spec.ACTIONS, (64, 32), (64, 32), init_std=0.5)
     policy.obs_norm.update(torch.randn(512, OBS, generator=g) * 2 + 1)
     policy.critic_norm.update(torch.randn(512, CRITIC_OBS, generator=g))
-    obs, critic_obs = torch.randn(SAMPLES, OBS, generator=g), torch.randn(SAMPLES, CRITIC_OBS, generator=g)
+    obs, critic_obs = torch.randn(samples, OBS, generator=g), torch.randn(samples, CRITIC_OBS, generator=g)
     with torch.no_grad():
         dist = policy.distribution(obs)
         actions = dist.mean + dist.stddev * torch.randn(dist.mean.shape, generator=g)
         batch = Batch(obs, critic_obs, actions, dist.log_prob(actions).sum(-1), policy.value(critic_obs),
-                      torch.randn(SAMPLES, generator=g), torch.randn(SAMPLES, generator=g),
-                      torch.randn(SAMPLES, generator=g))
+                      torch.randn(samples, generator=g), torch.randn(samples, generator=g),
+                      torch.randn(samples, generator=g))
+    return policy, batch
+
+
+@pytest.mark.parametrize("algo", ["eco", "ppo"])
+def test_one_update_matches_the_plain_formulation(algo):
+    policy, batch = policy_and_batch()
     cfg = AlgoConfig(algo=algo, lambda_init=0.3)
     fast = ConstrainedPPO(policy, cfg, spec.mirror_obs, spec.mirror_action)
     plain = ConstrainedPPO(copy.deepcopy(policy), cfg, spec.mirror_obs, spec.mirror_action)
