@@ -141,13 +141,23 @@ def heatmaps(rows: list[dict], controllers: list[str], out: Path) -> list[Path]:
         ax.set_xticks([0, 1], ["fall rate", "|speed error|"])
         ax.set_yticks(range(len(mine)), [r["condition"] for r in mine], fontsize=8)
         ax.set_title(f"{ctrl}: robustness (colour: 0 = good, 1 = all fell / 100 % error)", fontsize=9)
-        fig.colorbar(im, ax=ax, fraction=0.05)
-        fig.tight_layout()
-        path = out / f"robustness_{''.join(ch if ch.isalnum() else '_' for ch in ctrl)}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_heatmap(fig, ax, im, out / f"robustness_{file_label(ctrl)}.png"))
     return paths
+
+
+def file_label(controller: str) -> str:
+    return "".join(ch if ch.isalnum() else "_" for ch in controller)
+
+
+def save_heatmap(fig, ax, image, path: Path) -> Path:
+    """Colour bar, layout, PNG at 110 dpi; closes the figure."""
+    import matplotlib.pyplot as plt
+
+    fig.colorbar(image, ax=ax, fraction=0.05)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def grid_heatmaps(rows: list[dict], controllers: list[str], variations: list[tuple[str, list]], out: Path) -> list[Path]:
@@ -185,12 +195,7 @@ def grid_heatmaps(rows: list[dict], controllers: list[str], variations: list[tup
         ax.set_xlabel(name_b)
         ax.set_ylabel(name_a)
         ax.set_title(f"{ctrl}: falls / runs, speed error (colour: fall rate)", fontsize=9)
-        fig.colorbar(im, ax=ax, fraction=0.05)
-        fig.tight_layout()
-        path = out / f"grid_{''.join(ch if ch.isalnum() else '_' for ch in ctrl)}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_heatmap(fig, ax, im, out / f"grid_{file_label(ctrl)}.png"))
     return paths
 
 
