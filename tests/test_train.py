@@ -243,6 +243,8 @@ def test_model_card_says_whether_the_energy_constraint_bound_and_held():
     assert "> 0 from iteration 2" in card and "at the threshold** (+4%" in card
     slack = "\n".join(constraint_lines({**progress, "energy_cost_w": [1.0] * 3, "lambda_energy": [0.0] * 3}, cfg))
     assert "never bound" in slack and "slack" in slack
+    overshot = "\n".join(constraint_lines({**progress, "energy_cost_w": [1.0] * 3}, cfg))
+    assert "below the threshold** (-60%) after the constraint bound" in overshot and "slack" not in overshot
     assert "not satisfied" in "\n".join(constraint_lines({**progress, "energy_cost_w": [4.0] * 3}, cfg))
     ppo = {"env": {"episode_length_s": 24.0, "reward_scales_override": [["energy", -0.03]]},
            "algo": {"algo": "ppo", "mirror_weight": 0.1}}

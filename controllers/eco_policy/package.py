@@ -104,8 +104,11 @@ def constraint_lines(progress: dict, cfg: dict, last_n: int = 10) -> list[str]:
         f"end (mirror threshold {algo.get('mirror_limit', AlgoConfig.mirror_limit):g})",
         f"- training energy over the last {min(last_n, n)} iterations {energy_w:.2f} W against {limit_w:.2f} W: "
         + (f"**not satisfied** ({energy_w / limit_w - 1:+.0%})" if not held else
+           f"**at the threshold** ({energy_w / limit_w - 1:+.0%}: within 10 %)" if energy_w >= 0.9 * limit_w else
            f"satisfied but **slack** ({energy_w / limit_w - 1:+.0%}: the threshold did not shape this policy)"
-           if energy_w < 0.9 * limit_w else f"**at the threshold** ({energy_w / limit_w - 1:+.0%}: within 10 %)"),
+           if bound is None else
+           f"**below the threshold** ({energy_w / limit_w - 1:+.0%}) after the constraint bound: lambda_energy "
+           f"pushed the policy past it"),
     ]
     return lines
 
