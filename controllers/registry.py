@@ -6,7 +6,9 @@ learned checkpoints under ``controllers/eco_policy/checkpoints/`` (found once, a
 ``package.module:Factory`` (a user's controller class, nothing to register); or
 ``LABEL=CHECKPOINT``: the learned controller in a checkpoint file, under any label (its kind,
 ``ppo`` / ``eco`` / ``student`` ..., is read from the file: :func:`checkpoint_kind`).
-``register`` adds a factory at run time (tests, notebooks).
+``register`` adds a factory at run time (tests, notebooks). Any of these followed by
+``+speed`` (e.g. ``eco+speed``) runs inside the leg-odometry speed loop of
+:mod:`controllers.speed_loop`.
 """
 
 from __future__ import annotations
@@ -74,15 +76,24 @@ def checkpoint_kind(path: str | Path) -> str:
     return "student" if cfg.get("imitation") else str(cfg["algo"]["algo"])
 
 
+SPEED_LOOP_SUFFIX = "+speed"
+
+
 def is_known(name: str) -> bool:
     """A registered name, "package.module:Factory" naming a user's controller class, or
-    "LABEL=CHECKPOINT" (any non-empty label and path)."""
+    "LABEL=CHECKPOINT" (any non-empty label and path); any of them with the "+speed" suffix."""
+    if name.endswith(SPEED_LOOP_SUFFIX) and len(name) > len(SPEED_LOOP_SUFFIX):
+        return is_known(name[: -len(SPEED_LOOP_SUFFIX)])
     if "=" in name:
         return all(split_label(name))
     return name in available() or (":" in name and all(name.split(":", 1)))
 
 
 def make(name: str, **kwargs) -> Controller:
+    if name.endswith(SPEED_LOOP_SUFFIX) and len(name) > len(SPEED_LOOP_SUFFIX):
+        from controllers.speed_loop import SpeedLoop
+
+        return SpeedLoop(make(name[: -len(SPEED_LOOP_SUFFIX)], **kwargs))
     if "=" in name:  # e.g. "a=runs/eco/checkpoint.pt": the checkpoint's own kind, named by the label
         label, path = split_label(name)
         controller = _attr(LEARNED_FACTORY)(checkpoint_kind(path))(checkpoint=path, **kwargs)
@@ -116,7 +127,7 @@ def resolve(name: str, **kwargs) -> Controller:
             raise ControllerError(f"{name!r} needs a label and a checkpoint path: LABEL=PATH/checkpoint.pt")
         raise ControllerError(f"unknown controller {name!r}; available: {', '.join(available())} "
                               "(or package.module:Factory, or LABEL=CHECKPOINT)")
-    label, path = split_label(name)
+    label, path = split_label(name.removesuffix(SPEED_LOOP_SUFFIX))
     if path is not None and not Path(path).is_file():
         what = "is a folder; give the checkpoint.pt file" if Path(path).is_dir() else "does not exist"
         raise ControllerError(f"checkpoint {path} of {label!r} {what}")

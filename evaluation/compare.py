@@ -17,7 +17,9 @@ tables and figures show the label.
 
 Every finished trial is written atomically to ``--out``/trials/<key>.json, its key a digest
 of everything that changes its result (controller, its options and checkpoint hashes, the
-model file, command, duration, warm-up, seed, condition and its pushes). Re-running with the
+model file, command, duration, warm-up, seed, condition and its pushes, and the physics engine
+when it is not MuJoCo: ``--engine drake`` runs every trial in Drake, with Drake's version and
+contact parameters in its key, so no MuJoCo result is ever reused for it). Re-running with the
 same ``--out`` runs only the trials whose key is not there. summary.json, summary.csv,
 stats.csv and report.md are rebuilt from all trials in the folder made with the
 request's settings (any controller or speed, with its current checkpoint); trials made with
@@ -45,11 +47,13 @@ from evaluation.trials import (
     CONDITIONS, TrialSpec, VariedCondition, clean_floats, controller_fingerprint, default_jobs, load_trials,
     run_trials, write_json_atomic, write_text_atomic,
 )
+from sim.harness import ENGINES
 
 SUMMARY_FIELDS = (
     "controller", "speed_cmd_mps", "run", "seed", "fell", "duration_s", "speed_mean_mps", "speed_error_mps",
     "power_mean_w", "positive_power_w", "electrical_power_w", "electrical_regen_power_w", "energy_j", "body_height_mean_m", "body_height_std_m", "cost_of_transport",
     "lateral_speed_mean_mps", "yaw_rate_mean_radps", "fall_reason", "failed", "error", "condition", "controller_spec",
+    "engine",
 )
 TABLE_METRICS = (
     ("speed_mean_mps", "speed [m/s]"), ("lateral_speed_mean_mps", "vy [m/s]"), ("yaw_rate_mean_radps", "yaw rate [rad/s]"),
@@ -83,6 +87,10 @@ creation included, on this 2-core machine, 2026-12-17: ``mpc`` 1.72-1.73, ``cent
 ``LABEL=CHECKPOINT`` count as "policy"; any other controller: 1.0."""
 WORKER_START_S = 5.0
 """Start-up of one worker process (imports, model, first controller), for the same estimate."""
+ENGINE_CPU_S_PER_SIM_S = {"mujoco": 0.0, "drake": 0.7}
+"""CPU seconds an engine adds per simulated second over MuJoCo, for the same estimate (Drake's
+point-contact step with the harness's Python around it: 0.44-0.7 ms per 1 ms step measured on
+this 2-core machine, 2026-12-17)."""
 
 
 class UsageError(Exception):
@@ -115,6 +123,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--condition", choices=CONDITIONS, default="varied",
                    help=f"what differs between repeated runs: varied = the initial joint noise and "
                         f"{VariedCondition().describe()}; nominal = only the initial joint noise (+-0.02 rad)")
+    p.add_argument("--engine", choices=ENGINES, default="mujoco",
+                   help="physics engine: mujoco, or drake (the same robot, actuator law, sensors and metrics in "
+                        "Drake's MultibodyPlant: sim/drake_engine.py)")
     p.add_argument("--reference", default="eco", help="label whose power the others are divided by in the ratio table")
     p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
     p.add_argument("--out", default=None, help="output folder (default: results/compare-<timestamp>)")
@@ -124,6 +135,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = p.parse_args(argv)
 
     args.controller_names, args.fingerprints = parse_controllers(args.controllers)
+    check_engine(args.engine)
     args.speed_list = _float_list(args.speeds, "speeds")
     if any(abs(v) > 1.0 for v in args.speed_list):
         raise UsageError(f"--speeds {args.speeds}: BRUCE walks at |v| <= 1.0 m/s; give speeds in m/s")
@@ -144,6 +156,27 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     check_out_dir(Path(args.out))
     return args
+
+
+def check_engine(engine: str) -> None:
+    """A UsageError, in one line, when the engine's package is not installed."""
+    if engine == "drake":
+        try:
+            import pydrake  # noqa: F401
+        except ImportError:
+            raise UsageError("--engine drake needs Drake's Python package: pip install -e \".[test,ray]\" installs it")
+
+
+def engine_text(engine: str) -> str:
+    """The report's line on the physics engine."""
+    if engine == "mujoco":
+        return "Physics engine: MuJoCo (`sim/harness.py`)."
+    from sim.drake_engine import engine_identity
+
+    ident = engine_identity()
+    contact = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in ident["contact"].items())
+    return (f"Physics engine: Drake {ident['version']} (`sim/drake_engine.py`: the same MJCF, actuator law, "
+            f"sensors and metrics; point contact: {contact}).")
 
 
 def parse_controllers(text: str) -> tuple[list[str], dict[str, str]]:
@@ -374,7 +407,8 @@ def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> N
     records = sorted(records, key=lambda r: (r["controller"], r["speed_cmd_mps"], r["run"]))
     groups, pairs = aggregate(records), pairwise(records, args.controller_labels)
     condition = VariedCondition().identity() if args.condition == "varied" else {"name": "nominal"}
-    write_json_atomic(out / "summary.json", {"condition": condition, "confidence_interval": "95 % t-interval of the mean",
+    write_json_atomic(out / "summary.json", {"condition": condition, "engine": getattr(args, "engine", "mujoco"),
+                                             "confidence_interval": "95 % t-interval of the mean",
                                              "test": TEST_NAME, "alpha": ALPHA, "runs": records, "groups": groups,
                                              "pairwise": pairs, "power_ratios": power_ratios(groups, args.reference)})
     write_text_atomic(out / "summary.csv", _csv(records, SUMMARY_FIELDS))
@@ -391,6 +425,7 @@ def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> N
         "mean ± half-width of the 95 % confidence interval of the mean (t-interval, n - 1 degrees of freedom) "
         "over the runs that did not fall or fail (std and every metric in stats.csv and summary.json).", "",
         condition_text(args, records), "",
+        engine_text(getattr(args, "engine", "mujoco")), "",
     ]
     checkpoints = getattr(args, "checkpoint_notes", [])
     report += checkpoints + ([""] if checkpoints else [])
@@ -452,7 +487,8 @@ def estimate_s(specs: list[TrialSpec], jobs: int) -> float:
     """Wall-clock estimate of running ``specs`` on ``jobs`` workers from :data:`REAL_TIME_FACTOR`."""
     if not specs:
         return 0.0
-    cpu = [s.duration_s / REAL_TIME_FACTOR.get(kind_of(s.controller), 1.0) for s in specs]
+    cpu = [s.duration_s / REAL_TIME_FACTOR.get(kind_of(s.controller), 1.0) + s.duration_s * ENGINE_CPU_S_PER_SIM_S[s.engine]
+           for s in specs]
     workers = min(jobs, len(specs))
     return WORKER_START_S + max(sum(cpu) / workers, max(cpu))
 
@@ -561,7 +597,8 @@ def main(argv: list[str] | None = None) -> int:
                 specs.append(TrialSpec(controller=ctrl, speed_cmd_mps=speed, run=run, seed=args.seed + run,
                                        duration_s=args.duration, warmup_s=args.warmup, vy_cmd_mps=args.vy,
                                        yaw_rate_cmd_radps=args.yaw_rate, fingerprint=args.fingerprints[ctrl],
-                                       record_path=rec, pushes=pushes, condition=varied.identity() if varied else {}))
+                                       record_path=rec, pushes=pushes, condition=varied.identity() if varied else {},
+                                       engine=args.engine))
     stored = load_trials(out / "trials")
     todo = [s for s in specs if s.key not in stored]
     if len(todo) < len(specs):

@@ -53,14 +53,33 @@ class HeadlineSettings:
     push_directions: str = field(default="8", metadata={"help": "push directions, as in evaluation.push"})
     push_max_force_n: float = field(default=300.0, metadata={"help": "upper end of the push bisection [N]"})
     push_resolution_n: float = field(default=1.0, metadata={"help": "push bisection resolution [N]"})
+    mpc_default: str = field(default="mpc", metadata={
+        "help": "the default model-based controller; when it is among --controllers, --mpc-variants are measured too"})
+    mpc_variants: str = field(
+        default="centroidal_mpc,controllers.mpc.variants:mpc_low_impact,controllers.mpc.variants:centroidal_mpc_low_impact",
+        metadata={"help": "model-based variants compared under both conditions; the page reports the power ratio of "
+                          "the best of them (least nominal power, no fall) next to the default's"})
 
     def __post_init__(self):
         if self.runs < 1 or not self.duration_s > self.warmup_s >= 0:
             raise ValueError(f"need runs >= 1 and duration_s > warmup_s >= 0, got {self.runs}, {self.duration_s}, "
                              f"{self.warmup_s}")
 
+    @property
+    def variants(self) -> list[str]:
+        """The MPC variants measured besides ``controllers`` (none without the default MPC among them)."""
+        names = _names(self.controllers)
+        if self.mpc_default not in names:
+            return []
+        return [v for v in _names(self.mpc_variants) if v not in names]
+
+    @property
+    def compared(self) -> list[str]:
+        """Every controller of the comparison: ``controllers``, then the MPC variants."""
+        return _names(self.controllers) + self.variants
+
     def compare_argv(self, condition: str, out: Path, jobs: int) -> list[str]:
-        return ["--controllers", self.controllers, "--speeds", self.speeds, "--runs", str(self.runs),
+        return ["--controllers", ",".join(self.compared), "--speeds", self.speeds, "--runs", str(self.runs),
                 "--duration", f"{self.duration_s:g}", "--warmup", f"{self.warmup_s:g}", "--seed", str(self.seed),
                 "--condition", condition, "--reference", self.reference, "--jobs", str(jobs), "--out", str(out)]
 
@@ -71,13 +90,18 @@ class HeadlineSettings:
                 "--warmup", f"{self.warmup_s:g}", "--seed", str(self.seed), "--jobs", str(jobs), "--out", str(out)]
 
 
+def _names(text: str) -> list[str]:
+    return [n.strip() for n in text.split(",") if n.strip()]
+
+
 def estimate_s(s: HeadlineSettings, jobs: int) -> float:
-    """Wall-clock estimate from the comparison's real-time factors: both conditions, and per
-    push task the walk to the moment plus every bisection trial (push and 3 s after it)."""
-    names = [n for n in s.controllers.split(",") if n.strip()]
-    rtf = {n: compare.REAL_TIME_FACTOR.get(compare.kind_of(n), 1.0) for n in names}
+    """Wall-clock estimate from the comparison's real-time factors: both conditions (the MPC
+    variants included), and per push task the walk to the moment plus every bisection trial
+    (push and 3 s after it)."""
+    names = _names(s.controllers)
+    rtf = {n: compare.REAL_TIME_FACTOR.get(compare.kind_of(n), 1.0) for n in s.compared}
     n_speeds = len([v for v in s.speeds.split(",") if v.strip()])
-    cpu = sum(len(CONDITIONS) * s.runs * n_speeds * s.duration_s / rtf[n] for n in names)
+    cpu = sum(len(CONDITIONS) * s.runs * n_speeds * s.duration_s / rtf[n] for n in s.compared)
     durations = [float(d) for d in s.push_durations.split(",") if d.strip()]
     n_dirs = len(push.parse_directions(s.push_directions))
     trials = 1 + max(0, math.ceil(math.log2(s.push_max_force_n / s.push_resolution_n)))
@@ -172,6 +196,55 @@ def ratio_table(groups: list[dict], reference: str) -> str:
     return "\n".join(lines)
 
 
+def best_variants(groups: dict[str, list[dict]], candidates: list[str]) -> dict[float, dict]:
+    """Per speed, the nominal group of the candidate with the least nominal power (paper's
+    metric) among those that did not fall in any run of either condition (none: absent)."""
+    by = {(c, g["controller"], g["speed_cmd_mps"]): g for c, rows in groups.items() for g in rows}
+    best = {}
+    for speed in sorted({g["speed_cmd_mps"] for g in groups["nominal"] if g["controller"] in candidates}):
+        ok = [by["nominal", c, speed] for c in candidates if ("nominal", c, speed) in by
+              and all(by[k, c, speed]["falls"] == 0 and not by[k, c, speed].get("failures") for k in CONDITIONS
+                      if (k, c, speed) in by)
+              and math.isfinite(by["nominal", c, speed].get("power_mean_w_mean", math.nan))]
+        if ok:
+            best[speed] = min(ok, key=lambda g: g["power_mean_w_mean"])
+    return best
+
+
+def best_variant_table(groups: dict[str, list[dict]], default: str, variants: list[str], reference: str) -> str:
+    """Markdown: per speed, the default MPC's power over the reference's and that of the best
+    MPC variant (``best_variants`` of the default and the variants), under each energy model."""
+    best = best_variants(groups, [default, *variants])
+    ratios = {(r["metric"], r["controller"], r["speed_cmd_mps"]): r["power_ratio"]
+              for r in compare.power_ratios(groups["nominal"], reference)}
+    models = [(m, label) for m, label in compare.ENERGY_MODELS if any(k[0] == m for k in ratios)]
+    if not best or not models:
+        return f"(no best MPC variant: none of `{default}`, {', '.join(f'`{v}`' for v in variants)} measured without a fall)"
+    head = ["v_cmd [m/s]", f"`{default}` / `{reference}` (paper)", "best MPC variant (no fall)",
+            *(f"best / `{reference}`: {_md(label)}" for _, label in models)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for speed, g in best.items():
+        label = g["controller"]
+        cells = [f"{speed:.2f}", _num(ratios.get((models[0][0], default, speed)), ".2f"), f"`{label}`",
+                 *(_num(ratios.get((m, label, speed)), ".2f") for m, _ in models)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def best_variant_line(groups: dict[str, list[dict]], default: str, variants: list[str], reference: str) -> str:
+    """One sentence for the README: per speed, the best MPC variant's power over the reference's
+    (paper's metric) next to the default's (the full table: ``best_variant_table``)."""
+    best = best_variants(groups, [default, *variants])
+    ratios = {(r["controller"], r["speed_cmd_mps"]): r["power_ratio"]
+              for r in compare.power_ratios(groups["nominal"], reference, models=compare.ENERGY_MODELS[:1])}
+    if not best:
+        return f"No model-based variant walked without a fall ({', '.join(f'`{v}`' for v in [default, *variants])})."
+    parts = [f"{speed:.2f} m/s `{g['controller']}` {_num(ratios.get((g['controller'], speed)), '.2f')} "
+             f"(`{default}` {_num(ratios.get((default, speed)), '.2f')})" for speed, g in best.items()]
+    return (f"Best model-based variant without a fall (of `{default}`, {', '.join(f'`{v}`' for v in variants)}; "
+            f"nominal power / `{reference}`, paper's metric): " + ", ".join(parts) + ".")
+
+
 def push_table(push_summary: dict, labels: list[str]) -> str:
     """Markdown: the largest survived push per grid direction and the weakest point, per controller and duration."""
     grid = [r for r in push_summary["thresholds"] if r["source"] == "grid" and r["controller"] in labels]
@@ -206,13 +279,15 @@ def push_line(push_summary: dict, labels: list[str], s: HeadlineSettings) -> str
     return " ".join(out)
 
 
-def readme_block(stamp: str, table: str, ratios: str, pushes: str, s: HeadlineSettings) -> str:
-    """The part of the page that the README shows, between the markers."""
+def readme_block(stamp: str, table: str, ratios: str, pushes: str, s: HeadlineSettings, best: str = "") -> str:
+    """The part of the page that the README shows, between the markers (``best``: the
+    ``best_variant_line``, when MPC variants were measured)."""
     return "\n".join([
         stamp, "",
         f"Nominal condition, {s.runs} runs x {s.duration_s:g} s per controller and speed, means (confidence "
         "intervals, the varied condition, every push direction and the figures on the page):", "", table, "",
-        f"Power relative to `{s.reference}` under each energy model (nominal):", "", ratios, "", pushes,
+        f"Power relative to `{s.reference}` under each energy model (nominal):", "", ratios, *(["", best] if best else []),
+        "", pushes,
     ])
 
 
@@ -283,24 +358,28 @@ def main(argv: list[str] | None = None) -> int:
     took["total"] = time.monotonic() - start
     took = runs_took(work / "took.json", took)
 
-    names = [n.strip() for n in s.controllers.split(",") if n.strip()]
+    names = _names(s.controllers)
     labels = [registry.split_label(n)[0] for n in names]
+    variants = [registry.split_label(n)[0] for n in s.variants]
     speeds = {float(v) for v in s.speeds.split(",") if v.strip()}
-    groups = {c: [{k: math.nan if v is None else v for k, v in g.items()}  # summary.json writes NaN as null
-                  for g in json.loads((work / c / "summary.json").read_text())["groups"]
-                  if g["controller"] in labels and g["speed_cmd_mps"] in speeds] for c in CONDITIONS}
+    measured = {c: [{k: math.nan if v is None else v for k, v in g.items()}  # summary.json writes NaN as null
+                    for g in json.loads((work / c / "summary.json").read_text())["groups"]
+                    if g["controller"] in labels + variants and g["speed_cmd_mps"] in speeds] for c in CONDITIONS}
+    groups = {c: [g for g in rows if g["controller"] in labels] for c, rows in measured.items()}
     push_summary = json.loads((work / "push" / "push.json").read_text())
     date = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     stamp = (f"Made by `python -m evaluation.headline` on {date} from {git_stamp()} in {took['total'] / 60:.1f} min "
              f"({_workers(args.jobs)})")
     tables = (headline_table(groups, labels), ratio_table(groups["nominal"], s.reference),
               push_line(push_summary, labels, s))
+    default = registry.split_label(s.mpc_default)[0]
+    best = best_variant_line(measured, default, variants, s.reference) if variants else ""
     page_link = f"[{out.as_posix()}/README.md]({out.as_posix()}/README.md)"
-    block = readme_block(f"{stamp}; checkpoints, settings and figures: {page_link}.", *tables, s)
+    block = readme_block(f"{stamp}; checkpoints, settings and figures: {page_link}.", *tables, s, best)
     figures = copy_figures(work, out, s)
     page = [
         "# Results", "", "Written by `python -m evaluation.headline`; never edit it by hand.", "",
-        readme_block(f"{stamp}.", *tables, s), "",
+        readme_block(f"{stamp}.", *tables, s, best), "",
         "## Settings", "", "```", *(f"{k} = {v}" for k, v in asdict(s).items()), "```", "",
         "Commands it ran:", "", "```",
         *(f"python -m evaluation.compare {' '.join(s.compare_argv(c, work / c, args.jobs))}" for c in CONDITIONS),
@@ -316,8 +395,12 @@ def main(argv: list[str] | None = None) -> int:
         condition = json.loads((work / c / "summary.json").read_text())["condition"]
         page += [f"## Every metric, `{c}` condition", "", f"Condition: `{json.dumps(condition)}`. Mean ± half-width "
                  "of the 95 % confidence interval over the runs that did not fall.", "",
-                 "```", compare.format_table(groups[c]), "```", "", f"Power relative to `{s.reference}`:", "",
-                 ratio_table(groups[c], s.reference), ""]
+                 "```", compare.format_table(measured[c]), "```", "", f"Power relative to `{s.reference}`:", "",
+                 ratio_table(measured[c], s.reference), ""]
+    if variants:
+        page += ["## The best model-based variant", "", f"Nominal power relative to `{s.reference}` of `{default}` and, per "
+                 "speed, of the variant with the least nominal power among those without a fall in either condition:", "",
+                 best_variant_table(measured, default, variants, s.reference), ""]
     page += ["## Push sweep", "", push_table(push_summary, labels), "", "## Figures", "",
              *(f"![{p.stem}]({p.name})" for p in figures), ""]
     write_text_atomic(out / "README.md", "\n".join(page))

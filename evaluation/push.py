@@ -22,7 +22,8 @@ re-simulating the warm-up. Tasks run in parallel processes (--jobs) or on a Ray 
 (--executor ray). Each finished task is written atomically to --out/tasks/<key>.json, its
 key a digest of everything that changes its result (controller and its checkpoint hashes,
 the model file, duration, moment, speed, warm-up, bisection range and resolution, seed,
-directions; for a refinement also its bracket and --refine-deg); a re-run with the same --out
+directions, the engine when it is not MuJoCo (--engine drake); for a refinement also its
+bracket and --refine-deg); a re-run with the same --out
 runs only the tasks whose key is not there. push.json / push.csv are rebuilt from all stored
 tasks made with the request's settings.
 """
@@ -45,7 +46,7 @@ from tqdm import tqdm
 
 from controllers.registry import split_label
 from evaluation.trials import (
-    default_jobs, digest, load_records, worker_context, write_json_atomic, write_text_atomic,
+    default_jobs, digest, engine_identity, load_records, worker_context, write_json_atomic, write_text_atomic,
 )
 
 DIRECTIONS_DEG = tuple(range(0, 360, 45))
@@ -73,16 +74,29 @@ class PushTask:
     directions_deg: tuple = DIRECTIONS_DEG
     fingerprint: str = ""
     """:func:`evaluation.trials.controller_fingerprint` of the controller."""
+    engine: str = "mujoco"
+    """Physics engine of every trial (:data:`sim.harness.ENGINES`)."""
+
+    def identity(self) -> dict:
+        """The task's fields, the engine as :func:`evaluation.trials.engine_identity` (left out for
+        MuJoCo: MuJoCo tasks keep the keys they had before a second engine)."""
+        out = asdict(self)
+        engine = engine_identity(self.engine)
+        if engine is None:
+            del out["engine"]
+        else:
+            out["engine"] = engine
+        return out
 
     @property
     def key(self) -> str:
         """Identity of the task: a digest of everything that changes its result."""
-        return digest(asdict(self))
+        return digest(self.identity())
 
     @property
     def settings_key(self) -> str:
         """Identity of the sweep's settings (not controller, duration or moment)."""
-        return digest({k: v for k, v in asdict(self).items()
+        return digest({k: v for k, v in self.identity().items()
                        if k not in ("controller", "duration_s", "moment", "fingerprint")})
 
 
@@ -90,7 +104,7 @@ def _config(task: PushTask, pushes=(), duration_s=None):
     from sim.harness import EpisodeConfig, VelocityCommand
 
     return EpisodeConfig(duration_s=duration_s or task.warmup_s + 10.0, pushes=pushes, seed=task.seed,
-                         command=VelocityCommand.constant(task.speed_mps), init_joint_noise_rad=0.0)
+                         command=VelocityCommand.constant(task.speed_mps), init_joint_noise_rad=0.0, engine=task.engine)
 
 
 def take_snapshot(task: PushTask):
@@ -299,7 +313,7 @@ class RefineTask:
 
     @property
     def key(self) -> str:
-        return digest({"refine": asdict(self)})
+        return digest({"refine": {**asdict(self), "grid": self.grid.identity()}})
 
     @property
     def settings_key(self) -> str:
@@ -625,7 +639,10 @@ def print_table(rows: list[dict], weakest: list[dict], names, durations, directi
 
 
 def main(argv=None) -> int:
-    from evaluation.compare import UsageError, check_out_dir, current_fingerprints, parse_controllers, summary_records
+    from evaluation.compare import (
+        UsageError, check_engine, check_out_dir, current_fingerprints, parse_controllers, summary_records,
+    )
+    from sim.harness import ENGINES
 
     p = argparse.ArgumentParser(prog="python -m evaluation.push", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -644,6 +661,7 @@ def main(argv=None) -> int:
                         f"weaker lift-off foot) until the bracket is this wide [deg], at least {MIN_REFINE_DEG:g}; "
                         "0 = grid only")
     p.add_argument("--seed", type=int, default=0, help="seed of the walking episode before the push")
+    p.add_argument("--engine", choices=ENGINES, default="mujoco", help="physics engine (as in evaluation.compare)")
     p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
     p.add_argument("--executor", choices=("local", "ray"), default="local", help="local process pool or a Ray cluster")
     p.add_argument("--ray-address", default=None, help="ray.init(address=...) (default: start or join a local Ray)")
@@ -656,6 +674,7 @@ def main(argv=None) -> int:
 
     try:
         names, fingerprints = parse_controllers(args.controllers)
+        check_engine(args.engine)
     except UsageError as exc:
         return fail(str(exc))
     try:
@@ -687,7 +706,7 @@ def main(argv=None) -> int:
     (out / "tasks").mkdir(exist_ok=True)
 
     tasks = [PushTask(c, d, m, args.speed, args.warmup, args.max_force, args.resolution, args.seed, directions,
-                      fingerprints[c]) for c in names for d in durations for m in MOMENTS]
+                      fingerprints[c], args.engine) for c in names for d in durations for m in MOMENTS]
     stored = load_records(out / "tasks", "key")
     todo = [t for t in tasks if t.key not in stored]
     if len(todo) < len(tasks):

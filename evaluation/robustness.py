@@ -13,6 +13,8 @@ machinery (parallel workers, one atomic JSON per trial under --out/trials, resum
 reruns only trials whose settings or checkpoints changed), and the physics each trial ran
 with is recorded in it. Writes summary.json, table.md (falls, speed, power per controller and
 condition) and one heat-map figure per controller (fall rate and speed error per condition).
+``--engine drake`` runs every trial in Drake (:mod:`sim.drake_engine`), refusing in one line a
+variation it does not simulate.
 """
 
 from __future__ import annotations
@@ -27,8 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from controllers import registry
-from evaluation.compare import UsageError, check_out_dir, parse_controllers
+from evaluation.compare import UsageError, check_engine, check_out_dir, parse_controllers
 from evaluation.trials import TrialSpec, clean_floats, default_jobs, load_trials, run_trials, write_json_atomic, write_text_atomic
+from sim.harness import ENGINES
 from sim.physics import PhysicsVariation, parse_variation, variation_names
 
 
@@ -70,6 +73,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="a physics variation and its values (repeatable; see the names below)")
     p.add_argument("--grid", action="store_true", help="every combination of the variations, not one at a time")
     p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
+    p.add_argument("--engine", choices=ENGINES, default="mujoco",
+                   help="physics engine (as in evaluation.compare); drake refuses the variations it does not simulate")
     p.add_argument("--out", default=None, help="output folder (default: results/robustness-<timestamp>)")
     args = p.parse_args(argv)
     try:
@@ -78,6 +83,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     except (ValueError, TypeError) as exc:
         raise UsageError(str(exc))
     args.controller_names, args.fingerprints = parse_controllers(args.controllers)
+    check_engine(args.engine)
+    if args.engine == "drake":
+        from sim.drake_engine import check_supported
+
+        try:
+            for changes in args.conditions:
+                check_supported(PhysicsVariation(**changes))
+        except ValueError as exc:
+            raise UsageError(f"--vary: {exc}")
     if not math.isfinite(args.speed) or abs(args.speed) > 1.0:
         raise UsageError(f"--speed must be a finite speed within +-1 m/s, got {args.speed}")
     if not (math.isfinite(args.duration) and args.duration > 0) or not 0 <= args.warmup < args.duration:
@@ -97,23 +111,27 @@ def summarize(records: list[dict], controllers: list[str], conds: list[dict], sp
         for changes in conds:
             runs = [r for r in records if r["controller"] == ctrl and (r.get("physics") or {}) == changes]
             ok = [r for r in runs if not r.get("fell") and not r.get("failed")]
-            mean = lambda k: float(np.mean([r[k] for r in ok])) if ok else math.nan
+            def mean(key):
+                values = [r[key] for r in ok if r.get(key) is not None]  # None: a NaN written as JSON null
+                return float(np.mean(values)) if values else math.nan
+
             rows.append(dict(controller=ctrl, condition=condition_label(changes), physics=changes, runs=len(runs),
                              falls=sum(bool(r.get("fell")) for r in runs),
                              failures=sum(bool(r.get("failed")) for r in runs),
                              speed_mean_mps=mean("speed_mean_mps"), power_mean_w=mean("power_mean_w"),
+                             cost_of_transport=mean("cost_of_transport"),
                              speed_error_pct=100 * (mean("speed_mean_mps") - speed) / speed if speed else math.nan))
     return rows
 
 
 def format_table(rows: list[dict]) -> str:
-    lines = ["| controller | condition | falls | speed [m/s] | speed error | power [W] |", "|---|---|---|---|---|---|"]
+    lines = ["| controller | condition | falls | speed [m/s] | speed error | power [W] | CoT |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         fmt = lambda v, f: "-" if not math.isfinite(v) else f.format(v)
         lines.append(f"| {r['controller']} | {r['condition']} | {r['falls']}/{r['runs']}"
                      + (f" ({r['failures']} failed)" if r["failures"] else "")
                      + f" | {fmt(r['speed_mean_mps'], '{:.3f}')} | {fmt(r['speed_error_pct'], '{:+.0f} %')} | "
-                       f"{fmt(r['power_mean_w'], '{:.2f}')} |")
+                       f"{fmt(r['power_mean_w'], '{:.2f}')} | {fmt(r.get('cost_of_transport', math.nan), '{:.2f}')} |")
     return "\n".join(lines)
 
 
@@ -218,7 +236,7 @@ def main(argv=None) -> int:
     (out / "trials").mkdir(exist_ok=True)
     # controllers interleaved, so that the progress bar's rate (and ETA) is not that of the slowest first
     specs = [TrialSpec(controller=ctrl, speed_cmd_mps=args.speed, run=run, seed=args.seed + run, duration_s=args.duration,
-                       warmup_s=args.warmup, fingerprint=args.fingerprints[ctrl], physics=changes)
+                       warmup_s=args.warmup, fingerprint=args.fingerprints[ctrl], physics=changes, engine=args.engine)
              for changes in args.conditions for run in range(args.runs) for ctrl in args.controller_names]
     stored = load_trials(out / "trials")
     todo = [s for s in specs if s.key not in stored]

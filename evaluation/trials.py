@@ -51,12 +51,17 @@ class TrialSpec:
     condition: dict = field(default_factory=dict)
     """The evaluation condition that made ``pushes`` from the seed (:meth:`VariedCondition.identity`);
     empty: nominal, ``pushes`` as given."""
+    engine: str = "mujoco"
+    """Physics engine of the trial (:data:`sim.harness.ENGINES`)."""
 
     def _identity(self) -> dict:
         out = {k: v for k, v in asdict(self).items() if k != "record_path"}
         for name in ("physics", "condition"):  # nominal trials keep the identity they had before these existed
             if not out[name]:
                 del out[name]
+        out["engine"] = engine_identity(self.engine)
+        if out["engine"] is None:  # MuJoCo trials keep the identity they had before the second engine
+            del out["engine"]
         return out
 
     @property
@@ -125,6 +130,21 @@ class VariedCondition:
                 f"heading), the first {a[0]:g}-{a[1]:g} s after the warm-up, then every {i[0]:g}-{i[1]:g} s")
 
 
+def engine_identity(engine: str) -> dict | None:
+    """What of a physics engine goes into a trial's identity: None for MuJoCo (the identity
+    trials had before a second engine existed); for Drake its name, version and contact
+    parameters, so a result is never reused across engines or contact settings."""
+    from sim.harness import ENGINES
+
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
+    if engine == "mujoco":
+        return None
+    from sim.drake_engine import engine_identity as drake_identity
+
+    return drake_identity()
+
+
 def digest(payload) -> str:
     """Short stable hash of a JSON-able payload (floats rounded to 9 digits)."""
     def norm(x):
@@ -169,6 +189,7 @@ def episode_config(spec: TrialSpec) -> EpisodeConfig:
         pushes=spec.pushes,
         init_joint_noise_rad=spec.init_joint_noise_rad,
         seed=spec.seed,
+        engine=spec.engine,
     )
 
 
@@ -178,7 +199,7 @@ def run_trial(spec: TrialSpec) -> dict:
 
     base = dict(controller=spec.controller, speed_cmd_mps=spec.speed_cmd_mps, run=spec.run, seed=spec.seed,
                 trial_key=spec.key, settings_key=spec.settings_key, fingerprint=spec.fingerprint,
-                metrics_key=METRICS_KEY)
+                metrics_key=METRICS_KEY, engine=spec.engine)
     try:
         controller = make(spec.controller, **spec.controller_kwargs)
         with single_thread_torch():

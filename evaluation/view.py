@@ -43,6 +43,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--speed", type=float, default=0.15, help="commanded forward speed [m/s]")
     p.add_argument("--vy", type=float, default=0.0, help="commanded lateral speed [m/s]")
     p.add_argument("--yaw-rate", type=float, default=0.0, help="commanded yaw rate [rad/s]")
+    p.add_argument("--vary", action="append", default=[], metavar="NAME=VALUE",
+                   help="a physics variation or terrain for the episode (repeatable; e.g. slope_deg=3, roughness_m=0.01; "
+                        "the names of python -m evaluation.robustness)")
     p.add_argument("--record", default=None, help="write a standalone HTML animation to this file")
     p.add_argument("--video", default=None, help="render an .mp4 or .gif to this file (offscreen, MuJoCo renderer)")
     p.add_argument("--video-fps", type=int, default=25, help="frames per second of --video")
@@ -91,8 +94,21 @@ def main(argv: list[str] | None = None) -> int:
         return fail(f"--video-size must be WIDTHxHEIGHT within 16x16..1920x1080 and --video-fps >= 1, got "
                     f"{args.video_size}, {args.video_fps}")
 
-    sim = Simulation()
-    config = EpisodeConfig(duration_s=args.duration, command=VelocityCommand.constant(args.speed, args.vy, args.yaw_rate))
+    from sim.physics import PhysicsVariation, parse_variation
+
+    try:
+        changes = {}
+        for text in args.vary:
+            field, values = parse_variation(text)
+            if len(values) != 1:
+                return fail(f"--vary {text}: give one value")
+            changes[field] = values[0]
+        physics = PhysicsVariation(**changes)
+    except (ValueError, TypeError) as exc:
+        return fail(str(exc))
+    sim = Simulation(terrain=physics.terrain)
+    config = EpisodeConfig(duration_s=args.duration, command=VelocityCommand.constant(args.speed, args.vy, args.yaw_rate),
+                           physics=physics)
     live = not args.no_live
     vis, on_step = None, None
     if live or args.record:

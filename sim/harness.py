@@ -24,8 +24,14 @@ import numpy as np
 from sim.controller import Controller, Observation, Privileged
 from sim.physics import PAPER_NOISE_1SIGMA, PhysicsVariation, apply_variation
 from sim.pushes import PushApplier, PushSpec, foot_in_contact
-from sim.robot import RobotIndex, load_model, reset_to_nominal, set_leg_actuation
+from sim.robot import RobotIndex, load_model, reset_to_nominal, set_leg_actuation, stand_on
 from sim.rotations import cos_tilt
+from sim.terrain import Terrain
+
+
+ENGINES = ("mujoco", "drake")
+"""Physics engines behind :func:`run_episode`: MuJoCo (:class:`Simulation`) and Drake
+(:class:`sim.drake_engine.DrakeSimulation`, the same robot, actuator law, sensors and state layout)."""
 
 
 @dataclass(frozen=True)
@@ -86,8 +92,12 @@ class EpisodeConfig:
     physics: PhysicsVariation = field(default_factory=PhysicsVariation)
     """Changed physics of the simulated robot and world (robustness tests); nominal by default.
     Its timestep_s, when set, must equal timestep_s."""
+    engine: str = "mujoco"
+    """Physics engine that simulates the episode: one of ENGINES (``mujoco``, ``drake``)."""
 
     def __post_init__(self):
+        if self.engine not in ENGINES:
+            raise ValueError(f"unknown engine {self.engine!r}; choose from {', '.join(ENGINES)}")
         if not self.duration_s > 0:
             raise ValueError(f"duration_s must be positive, got {self.duration_s}")
         if not self.timestep_s > 0:
@@ -146,8 +156,9 @@ SNAPSHOT_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 @dataclass
 class Snapshot:
     """Everything needed to continue an episode from the physics step ``step`` (just before
-    a push starts): the full MuJoCo integration state, a copy of the controller, and the
-    harness's own state. A trial started from it equals the same trial run from scratch."""
+    a push starts): the engine's full integration state (``sim.get_state()``; for MuJoCo
+    mjSTATE_INTEGRATION), a copy of the controller, and the harness's own state. A trial
+    started from it equals the same trial run from scratch."""
 
     step: int
     mj_state: np.ndarray
@@ -196,21 +207,49 @@ class EpisodeResult:
 
 
 class Simulation:
-    """A BRUCE model and data with its indices, for one actuation mode."""
+    """A BRUCE model and data with its indices, for one actuation mode, on one terrain."""
 
-    def __init__(self, timestep_s: float = 0.001):
-        self.model = load_model(timestep_s)
+    def __init__(self, timestep_s: float = 0.001, terrain: Terrain | None = None):
+        self.terrain = terrain or Terrain()
+        self.model = load_model(timestep_s, terrain=self.terrain)
         self.data = mujoco.MjData(self.model)
         self.index = RobotIndex.of(self.model)
+
+    engine = "mujoco"
+
+    def check_variation(self, variation: PhysicsVariation) -> None:
+        """MuJoCo simulates every physics variation."""
+
+    def step(self) -> None:
+        mujoco.mj_step(self.model, self.data)
+
+    def get_state(self) -> np.ndarray:
+        state = np.empty(mujoco.mj_stateSize(self.model, SNAPSHOT_SPEC))
+        mujoco.mj_getState(self.model, self.data, state, SNAPSHOT_SPEC)
+        return state
+
+    def set_state(self, state: np.ndarray) -> None:
+        mujoco.mj_setState(self.model, self.data, state, SNAPSHOT_SPEC)  # no mj_forward: it would move the warm-start
 
     def configure(self, controller: Controller) -> None:
         set_leg_actuation(self.model, controller.command_mode, controller.kp, controller.kd, self.index)
 
     def reset(self, rng: np.random.Generator | None = None, joint_noise_rad: float = 0.0) -> None:
+        """The nominal pose, with its feet put on the terrain (:func:`sim.robot.stand_on`)."""
         reset_to_nominal(self.model, self.data, self.index)
         if joint_noise_rad > 0 and rng is not None:
             self.data.qpos[self.index.leg_qpos] += rng.uniform(-joint_noise_rad, joint_noise_rad, 10)
             mujoco.mj_forward(self.model, self.data)
+        stand_on(self.model, self.data, self.index, self.terrain)
+
+
+def make_simulation(config: "EpisodeConfig") -> Simulation:
+    """The simulation of ``config.engine`` at the config's timestep and terrain."""
+    if config.engine == "drake":
+        from sim.drake_engine import DrakeSimulation
+
+        return DrakeSimulation(config.timestep_s, config.physics.terrain)
+    return Simulation(config.timestep_s, config.physics.terrain)
 
 
 def fall_flags(base_height_m, cos_tilt, floor_contacts, criteria: FallCriteria):
@@ -223,9 +262,11 @@ def fall_flags(base_height_m, cos_tilt, floor_contacts, criteria: FallCriteria):
     return low, tilted, touching
 
 
-def detect_fall(data: mujoco.MjData, index: RobotIndex, criteria: FallCriteria) -> str | None:
-    """Why the robot counts as fallen now, or None."""
-    flags = fall_flags(data.qpos[index.base_pos][2], cos_tilt(data.qpos[index.base_quat]),
+def detect_fall(data: mujoco.MjData, index: RobotIndex, criteria: FallCriteria, terrain: Terrain | None = None) -> str | None:
+    """Why the robot counts as fallen now, or None (the base height measured above the terrain)."""
+    base = data.qpos[index.base_pos]
+    ground = 0.0 if terrain is None or terrain.is_flat else float(terrain.height_m(base[0], base[1]))
+    flags = fall_flags(base[2] - ground, cos_tilt(data.qpos[index.base_quat]),
                        data.sensordata[index.sens_floor_contact], criteria)
     for flag, reason in zip(flags, ("base too low", "tilt too large", "non-foot body touched the floor")):
         if flag:
@@ -267,15 +308,20 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
     :class:`Snapshot` in ``result.snapshot``. ``start``: continue from such a snapshot
     (``controller`` is then ignored; a copy of the snapshot's controller runs).
     ``on_step(model, data)``: called after every physics step (e.g. to stream a live view)."""
-    sim = sim or Simulation(config.timestep_s)
+    sim = sim or make_simulation(config)
+    if sim.engine != config.engine:
+        raise ValueError(f"the simulation's engine {sim.engine} differs from the config's {config.engine}")
     if abs(sim.model.opt.timestep - config.timestep_s) > 1e-15:
         raise ValueError("simulation timestep differs from config.timestep_s")
+    if sim.terrain != config.physics.terrain:
+        raise ValueError(f"the simulation's terrain {sim.terrain} differs from the config's {config.physics.terrain}")
     rng = np.random.default_rng(config.seed)
     if start is not None:
         controller = copy.deepcopy(start.controller)
     sim.configure(controller)
     physics = config.physics
     if not physics.is_nominal:
+        sim.check_variation(physics)
         apply_variation(sim.model, physics, sim.index)
     sim.reset(rng, config.init_joint_noise_rad)
     m, d, idx = sim.model, sim.data, sim.index
@@ -306,16 +352,14 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
     if start is None:
         controller.reset(_observe(sim, rng, noise, last_cmd, command))
     else:
-        mujoco.mj_setState(m, d, start.mj_state, SNAPSHOT_SPEC)  # no mj_forward: it would move the warm-start
+        sim.set_state(start.mj_state)
         first, last_cmd, command = start.step, start.last_cmd.copy(), start.command.copy()
         pending = deque(start.pending)
         rng.bit_generator.state = start.rng_state
     snapshot: list[Snapshot] = []
 
     def take_snapshot():
-        state = np.empty(mujoco.mj_stateSize(m, SNAPSHOT_SPEC))
-        mujoco.mj_getState(m, d, state, SNAPSHOT_SPEC)
-        snapshot.append(Snapshot(step=i, mj_state=state, controller=copy.deepcopy(controller), last_cmd=last_cmd.copy(),
+        snapshot.append(Snapshot(step=i, mj_state=sim.get_state(), controller=copy.deepcopy(controller), last_cmd=last_cmd.copy(),
                                  pending=list(pending), rng_state=copy.deepcopy(rng.bit_generator.state),
                                  command=command.copy()))
 
@@ -358,7 +402,7 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
         qpos_rec[i] = d.qpos
         qvel_rec[i] = d.qvel
         cmd_rec[i] = command
-        mujoco.mj_step(m, d)
+        sim.step()
         sens_rec[i] = d.sensordata  # computed from the pre-step state: pairs with qpos_rec[i]
         if on_step is not None:
             on_step(m, d)
@@ -367,7 +411,7 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
             if not np.isfinite(d.qacc).all():
                 error = "simulation diverged (non-finite accelerations)"
                 break
-            reason = None if fell else detect_fall(d, idx, config.fall)
+            reason = None if fell else detect_fall(d, idx, config.fall, sim.terrain)
             if reason is not None:
                 fell, fall_reason, fall_time = True, reason, d.time
                 if config.stop_on_fall:

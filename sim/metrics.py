@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 from sim.actuator import BEAR_KOALA, ActuatorElectrics
+from sim.terrain import Terrain
 from sim.rotations import yaw
 
 GRAVITY_MPS2 = 9.81
@@ -136,16 +137,22 @@ def episode_length_s(t_s: np.ndarray, dt_s: float) -> float:
 
 def episode_metrics(
     *, t_s, base_pos, base_quat, base_linvel, tau, qd, dt_s: float, mass_kg: float,
-    command_vx_mps: float, warmup_s: float, actuator: ActuatorElectrics = BEAR_KOALA,
+    command_vx_mps: float, warmup_s: float, actuator: ActuatorElectrics = BEAR_KOALA, terrain: Terrain | None = None,
 ) -> dict:
     """All summary metrics of one episode over the window after ``warmup_s`` (the energy
-    models of the module docstring with the constants of ``actuator``)."""
+    models of the module docstring with the constants of ``actuator``). On a ``terrain``,
+    speeds are along its surface and the body height is above the ground under the base."""
     win = steady_window(t_s, warmup_s)
     yaw = yaw_from_quat(base_quat[win])
     v_heading = heading_velocity(base_linvel[win], yaw)
+    height = base_pos[win, 2]
+    if terrain is not None and not terrain.is_flat:
+        v_heading = v_heading.copy()
+        v_heading[:, 0] *= terrain.surface_factor(yaw)
+        height = height - terrain.height_m(base_pos[win, 0], base_pos[win, 1])
     speed = mean_forward_speed(v_heading[:, 0])
     energy = motor_energy(tau[win], qd[win], dt_s)
-    height_mean, height_std = body_height_stats(base_pos[win, 2])
+    height_mean, height_std = body_height_stats(height)
     distance = speed * win.sum() * dt_s if win.any() else math.nan
     return dict(
         duration_s=episode_length_s(t_s, dt_s),
@@ -172,4 +179,5 @@ def metrics_of(result, warmup_s: float) -> dict:
         t_s=rec.t, base_pos=rec.base_pos, base_quat=rec.base_quat, base_linvel=rec.base_linvel,
         tau=rec.tau, qd=rec.qd_leg, dt_s=result.config.timestep_s, mass_kg=result.total_mass_kg,
         command_vx_mps=float(rec.command[0, 0]) if len(rec.command) else math.nan, warmup_s=warmup_s,
+        terrain=result.config.physics.terrain,
     )

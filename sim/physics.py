@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from sim.robot import RobotIndex
+from sim.terrain import Terrain
 
 PAPER_NOISE_1SIGMA = {"q_rad": 0.03, "qd_radps": 0.6, "ang_vel_radps": 0.06, "euler_rad": 0.018}
 """Observation noise of the ECO paper's randomization table (Gaussian, 1 sigma); the training
@@ -65,6 +66,20 @@ class PhysicsVariation:
     gust_amplitude: float = 0.0
     """Gusts: the wind force times (1 + amplitude * sin(2 pi t / gust_period_s))."""
     gust_period_s: float = 2.0
+    slope_deg: float = 0.0
+    """Terrain pitch: the floor rises along +x (uphill when walking forwards) [deg]."""
+    side_slope_deg: float = 0.0
+    """Terrain roll: the floor rises along +y (towards the robot's left) [deg]."""
+    roughness_m: float = 0.0
+    """Terrain: largest |height| of a smooth seeded rough field [m]."""
+    roughness_wavelength_m: float = 0.3
+    """Terrain: wavelength of the rough field [m]."""
+    step_m: float = 0.0
+    """Terrain: a step up (negative: down) of this height across the floor [m]."""
+    step_distance_m: float = 1.0
+    """Terrain: x of the step's edge, ahead of the start [m]."""
+    terrain_seed: int = 0
+    """Terrain: seed of the rough field."""
 
     def __post_init__(self):
         for f in fields(self):
@@ -87,6 +102,14 @@ class PhysicsVariation:
             raise ValueError(f"physics variation payload_kg must be > -1 kg, got {self.payload_kg}")
         if self.integrator is not None and self.integrator not in INTEGRATORS:
             raise ValueError(f"physics variation integrator must be one of {sorted(INTEGRATORS)}, got {self.integrator!r}")
+        self.terrain  # validates the terrain fields
+
+    @property
+    def terrain(self) -> Terrain:
+        """The floor's shape (compiled into the model: :func:`sim.robot.load_model`)."""
+        return Terrain(slope_deg=self.slope_deg, side_slope_deg=self.side_slope_deg, roughness_m=self.roughness_m,
+                       roughness_wavelength_m=self.roughness_wavelength_m, step_m=self.step_m,
+                       step_distance_m=self.step_distance_m, seed=int(self.terrain_seed))
 
     @property
     def is_nominal(self) -> bool:

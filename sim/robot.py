@@ -9,9 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
+
+if TYPE_CHECKING:
+    from sim.terrain import Terrain
 
 MODEL_FILE = Path(__file__).resolve().parent / "assets" / "bruce.xml"
 
@@ -47,20 +51,25 @@ def model_path() -> Path:
     return MODEL_FILE
 
 
-def load_model(timestep_s: float = 0.001, without_sensors: tuple[str, ...] = ()) -> mujoco.MjModel:
+def load_model(timestep_s: float = 0.001, without_sensors: tuple[str, ...] = (), terrain: "Terrain | None" = None) -> mujoco.MjModel:
     """Compile the BRUCE model, with the physics timestep (default 1 kHz).
 
     ``without_sensors``: names of sensors left out (the dynamics are the same; a caller that
-    reads none of them saves their cost at every step, e.g. the accelerometer's extra pass)."""
+    reads none of them saves their cost at every step, e.g. the accelerometer's extra pass).
+    ``terrain``: the floor's shape (:mod:`sim.terrain`; None or flat: the level floor)."""
     if not timestep_s > 0:
         raise ValueError(f"timestep_s must be positive, got {timestep_s}")
-    if without_sensors:
+    if without_sensors or (terrain is not None and not terrain.is_flat):
         spec = mujoco.MjSpec.from_file(str(MODEL_FILE))
         unknown = set(without_sensors) - {sensor.name for sensor in spec.sensors}
         if unknown:
             raise KeyError(f"no sensor named {', '.join(sorted(unknown))} in {MODEL_FILE.name}")
         for sensor in [x for x in spec.sensors if x.name in without_sensors]:
             spec.delete(sensor)
+        if terrain is not None:
+            from sim.terrain import apply_terrain
+
+            apply_terrain(spec, terrain)
         model = spec.compile()
     else:
         model = mujoco.MjModel.from_xml_path(str(MODEL_FILE))
@@ -202,3 +211,33 @@ def reset_to_nominal(model: mujoco.MjModel, data: mujoco.MjData, index: RobotInd
     data.ctrl[index.arm_act] = NOMINAL_ARM_Q
     data.ctrl[index.leg_act] = NOMINAL_LEG_Q
     mujoco.mj_forward(model, data)
+
+
+def stand_on(model: mujoco.MjModel, data: mujoco.MjData, index: "RobotIndex", terrain: "Terrain", iterations: int = 8) -> None:
+    """Put a robot standing in a pose on a level floor (``data``, kinematics computed) onto the
+    terrain: the base rises by the mean ground height under the feet, and each leg's hip pitch,
+    knee and ankle bring its toe and heel onto the ground (x of the toe kept), so that no foot
+    starts in the air or in the ground. ``index``: the model's :class:`RobotIndex`."""
+    if terrain.is_flat:
+        return
+    sites = index.foot_sites  # toe_r, heel_r, toe_l, heel_l
+    above_floor = data.site_xpos[sites, 2].copy()  # each point's height over the level floor
+    ground = lambda: terrain.height_m(data.site_xpos[sites, 0], data.site_xpos[sites, 1])
+    data.qpos[index.base_pos.start + 2] += ground().mean()
+    mujoco.mj_forward(model, data)
+    toe_x = data.site_xpos[sites, 0].copy()
+    kinds = [LEG_JOINT_KINDS.index(k) for k in ("hip_pitch", "knee_pitch", "ankle_pitch")]
+    jac = np.zeros((3, model.nv))
+    for leg in range(2):
+        toe, heel = 2 * leg, 2 * leg + 1
+        joints = np.array(kinds) + leg * len(LEG_JOINT_KINDS)
+        dofs, qadr = index.leg_dof[joints], index.leg_qpos[joints]
+        for _ in range(iterations):
+            error = np.array([toe_x[toe] - data.site_xpos[sites[toe], 0],
+                              *(ground()[[toe, heel]] + above_floor[[toe, heel]] - data.site_xpos[sites[[toe, heel]], 2])])
+            rows = []
+            for k, axis in ((toe, 0), (toe, 2), (heel, 2)):
+                mujoco.mj_jacSite(model, data, jac, None, int(sites[k]))
+                rows.append(jac[axis, dofs].copy())
+            data.qpos[qadr] += np.linalg.solve(np.array(rows), error)
+            mujoco.mj_forward(model, data)

@@ -91,13 +91,40 @@ def _geom_object(model: mujoco.MjModel, g: int):
                 cap[:3, 3] = local[:3, 3] + sign * size[1] * local[:3, 2]
                 parts.append((mg.Sphere(float(size[0])), cap, material))
         return parts
+    if gtype == mujoco.mjtGeom.mjGEOM_HFIELD:
+        return [(_height_field_mesh(model, int(model.geom_dataid[g])), local, material)]
     if gtype == mujoco.mjtGeom.mjGEOM_PLANE:
         floor = np.eye(4)
         floor[2, 3] = -0.005
+        floor = local @ floor  # a sloped floor is a rotated plane
         size = FLOOR_SIZE_M
         tiles = mg.ImageTexture(mg.PngImage(_checker_png()), wrap=[1000, 1000], repeat=[size // 2, size // 2])
         return [(mg.Box([size, size, 0.01]), floor, mg.MeshLambertMaterial(map=tiles))]
     return None
+
+
+HFIELD_VIEW_STRIDE = 4
+"""Every this many height-field samples become a mesh vertex (a browser draws ~25k of them smoothly)."""
+
+
+def _height_field_mesh(model: mujoco.MjModel, h: int):
+    """A triangle mesh of height field h in its geom's frame (MuJoCo: elevation = data * size[2])."""
+    import meshcat.geometry as mg
+
+    nrow, ncol = int(model.hfield_nrow[h]), int(model.hfield_ncol[h])
+    half_x, half_y, top = model.hfield_size[h, :3]
+    z = model.hfield_data[model.hfield_adr[h]: model.hfield_adr[h] + nrow * ncol].reshape(nrow, ncol)
+    rows, cols = np.arange(0, nrow, HFIELD_VIEW_STRIDE), np.arange(0, ncol, HFIELD_VIEW_STRIDE)
+    z = z[np.ix_(rows, cols)] * top
+    x = np.linspace(-half_x, half_x, ncol)[cols]
+    y = np.linspace(-half_y, half_y, nrow)[rows]
+    xx, yy = np.meshgrid(x, y)
+    vertices = np.stack([xx, yy, z], axis=-1).reshape(-1, 3)
+    r, c = len(rows), len(cols)
+    corner = (np.arange(r - 1)[:, None] * c + np.arange(c - 1)[None, :]).ravel()
+    faces = np.concatenate([np.stack([corner, corner + 1, corner + c + 1], axis=1),
+                            np.stack([corner, corner + c + 1, corner + c], axis=1)])
+    return mg.TriangularMeshGeometry(vertices, faces)
 
 
 def build_scene(vis, model: mujoco.MjModel) -> list[str]:

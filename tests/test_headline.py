@@ -61,8 +61,9 @@ def test_the_readme_stays_within_150_lines_with_a_full_block():
                            "weakest_liftoff": "left"} for c in labels]}
     line = headline.push_line(pushes, labels, settings)
     assert line.endswith("in the weakest of 8 directions: `mpc` 9 N at 270°, `ppo` 9 N at 270°, `eco` 9 N at 270°.")
+    best = headline.best_variant_line(groups, "mpc", ["centroidal_mpc"], "eco")  # the block of the default settings
     block = headline.readme_block("Made by ...", headline.headline_table(groups, labels),
-                                  headline.ratio_table(groups["nominal"], "eco"), line, settings)
+                                  headline.ratio_table(groups["nominal"], "eco"), line, settings, best)
     readme = (ROOT / "README.md").read_text()
     assert len(readme.splitlines()) <= 150
     assert len(headline.replace_block(readme, block).splitlines()) <= 150
@@ -108,3 +109,45 @@ def test_the_estimate_counts_both_conditions_and_the_push_sweep():
     # 2 conditions x 30 s at 30x real time; push: 2 moments x (2 + 1 s walk + 1 direction x 2 trials x 3.1 s) at 30x
     cpu = 2 * 30.0 / 30.0 + 2 * (3.0 + 2 * 3.1) / 30.0
     assert headline.estimate_s(s, 1) == pytest.approx(3 * 5.0 + cpu)
+
+
+def test_the_best_mpc_variant_is_the_least_power_without_a_fall():
+    groups = {"nominal": [_group("eco", 0.1, 2.0), _group("mpc", 0.1, 9.0), _group("mpc_a", 0.1, 6.0),
+                          _group("mpc_b", 0.1, 5.0), _group("eco", 0.2, 2.5), _group("mpc", 0.2, 10.0),
+                          _group("mpc_a", 0.2, 7.0), _group("mpc_b", 0.2, 6.0)],
+              "varied": [_group("mpc", 0.1, 9.5), _group("mpc_a", 0.1, 6.5), _group("mpc_b", 0.1, 5.5, falls=1),
+                         _group("mpc", 0.2, 10.5), _group("mpc_a", 0.2, 7.5), _group("mpc_b", 0.2, 6.5)]}
+    best = headline.best_variants(groups, ["mpc", "mpc_a", "mpc_b"])
+    assert best[0.1]["controller"] == "mpc_a"  # mpc_b uses less but fell once under the varied condition
+    assert best[0.2]["controller"] == "mpc_b"
+    rows = headline.best_variant_table(groups, "mpc", ["mpc_a", "mpc_b"], "eco").splitlines()
+    assert rows[0].startswith("| v_cmd [m/s] | `mpc` / `eco` (paper) | best MPC variant (no fall) |")
+    assert rows[2].startswith("| 0.10 | 4.50 | `mpc_a` | 3.00 |") and rows[3].startswith("| 0.20 | 4.00 | `mpc_b` | 2.40 |")
+    everyone_fell = {c: [dict(g, falls=1) for g in rows_] for c, rows_ in groups.items()}
+    assert "no best MPC variant" in headline.best_variant_table(everyone_fell, "mpc", ["mpc_a", "mpc_b"], "eco")
+    line = headline.best_variant_line(groups, "mpc", ["mpc_a", "mpc_b"], "eco")
+    assert line.endswith("0.10 m/s `mpc_a` 3.00 (`mpc` 4.50), 0.20 m/s `mpc_b` 2.40 (`mpc` 4.00).")
+    assert headline.best_variant_line(everyone_fell, "mpc", ["mpc_a"], "eco").startswith("No model-based variant")
+
+
+def test_variants_are_measured_only_with_the_default_mpc():
+    s = headline.HeadlineSettings(controllers="mpc,eco", mpc_variants="centroidal_mpc,mpc")
+    assert s.variants == ["centroidal_mpc"] and s.compared == ["mpc", "eco", "centroidal_mpc"]
+    assert s.compare_argv("nominal", Path("w"), 1)[1] == "mpc,eco,centroidal_mpc"
+    assert "centroidal_mpc" not in s.push_argv(Path("w"), 1)[1]  # the push sweep stays on --controllers
+    assert headline.HeadlineSettings(controllers="ppo,eco").variants == []
+
+
+def test_one_command_reports_the_best_variant(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# Mine\n{headline.MARK_START}\nstale\n{headline.MARK_END}\n")
+    argv = ["--controllers", "tap_test,stand", "--reference", "stand", "--mpc-default", "tap_test",
+            "--mpc-variants", "tests.test_push:Tap", "--speeds", "0.0", "--runs", "1", "--duration-s", "1.5",
+            "--warmup-s", "0.5", "--push-speed-mps", "0.0", "--push-directions", "1", "--push-max-force-n", "16",
+            "--push-resolution-n", "8", "--jobs", "1", "--out", str(tmp_path / "out"), "--work", str(tmp_path / "work"),
+            "--readme", str(readme)]
+    assert headline.main(argv) == 0
+    block, page = readme.read_text(), (tmp_path / "out" / "README.md").read_text()
+    assert "Best model-based variant without a fall (of `tap_test`, `tests.test_push:Tap`; nominal power / `stand`" in block
+    assert "## The best model-based variant" in page
+    assert "| v_cmd [m/s] | `tap_test` / `stand` (paper) | best MPC variant (no fall) |" in page

@@ -31,6 +31,8 @@ def test_the_default_recipe_runs_every_phase_records_them_and_resumes_across_the
     start_w, end_w, first, last = cfg["energy_limit_schedule"]
     assert end_w == pytest.approx(Pipeline.energy_threshold_j / 24.0) and start_w >= end_w and last - first == 4
     assert cfg["algo"]["lambda_max"] == Pipeline.lambda_max
+    slope = Pipeline.terrain_slope_deg / Pipeline.robust_max_scale  # +-terrain_slope_deg once r reaches its ceiling
+    assert cfg["env"]["randomization"]["slope_deg"] == cfg["env"]["randomization"]["side_slope_deg"] == [-slope, slope]
     a = rows(full / "progress.csv")
     energy_start = dict(phases(full))["energy"]
     assert [float(r["robust_scale"]) for r in a][energy_start:] == [0.5] * (13 - energy_start)  # r held at the ceiling

@@ -107,7 +107,7 @@ def constraint_lines(progress: dict, cfg: dict, last_n: int = 10) -> list[str]:
 
 def disturbance_lines(cfg: dict, blob: dict, progress: dict) -> list[str]:
     """The model card's robustness terms of the last phase: randomization scale, training pushes
-    and velocity impulses (with their impulse), and the multiplier rule."""
+    and velocity impulses (with their impulse), sloped floors, and the multiplier rule."""
     env = cfg["env"]
     randomized = env["randomization"]["payload_kg"] is not None
     pert = env["perturbations"]
@@ -128,6 +128,12 @@ def disturbance_lines(cfg: dict, blob: dict, progress: dict) -> list[str]:
                      f"{pert_scale * pert['impulse_ang_radps']:.3g} rad/s per axis")
     if not (pert["push_interval_s"] or pert["impulse_interval_s"]):
         lines.append("- training pushes and velocity impulses: off")
+    slopes = [(name, env["randomization"].get(key)) for name, key in (("pitch", "slope_deg"), ("roll", "side_slope_deg"))]
+    if any(bounds for _, bounds in slopes):
+        r = blob.get("robust_scale", 1.0)
+        lines.append("- terrain: each episode's floor plane sloped, " + ", ".join(
+            f"{name} uniform in [{r * b[0]:g}, {r * b[1]:g}] deg" for name, b in slopes if b)
+            + f" at this checkpoint (r = {r:g} of the configured ranges)")
     if cfg["algo"]["algo"] == "eco":
         rule = cfg["algo"].get("multiplier_rule", "adam")
         lines.append(f"- multiplier rule: {rule}" + (f", gains (Kp, Ki, Kd) = {tuple(cfg['algo']['pid_gains'])} on the "

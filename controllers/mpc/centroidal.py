@@ -47,7 +47,7 @@ import pinocchio as pin
 import scipy.sparse as sp
 
 from controllers.mpc.controller import MpcConfig, MpcController
-from controllers.mpc.dcm import GRAVITY
+from controllers.mpc.dcm import GRAVITY, omega
 from controllers.wbc.inplace import OsqpFixedSparse
 from controllers.wbc.qp import cross
 
@@ -78,6 +78,11 @@ class CentroidalConfig:
     """Absolute / relative tolerance of OSQP (polished) and PROXQP: at 1e-6 OSQP took 23 ms a solve, at 1e-4 5 ms."""
     max_normal_force_n: float = 150.0
     """Upper bound of each contact point's normal force (N)."""
+    plan_friction_factor: float = 1.0
+    """The plan's friction pyramids use this fraction of the whole-body QP's mu. At 0.7 (the
+    pyramid's corners inside a 0.5 floor's cone) one of two runs on a 0.5 floor walked instead
+    of none (seed 0 still fell, at 4.3 s instead of 3.5 s): kept at 1, untested on the
+    comparison."""
     velocity_weight: tuple = (50.0, 5.0, 50.0)
     """Weights on the CoM velocity error: forward, lateral (heading frame), vertical (per knot).
     At these one run in 30 ran away in speed and fell (0.15 m/s, seed 8, at 7.3 s); at
@@ -109,6 +114,15 @@ class CentroidalConfig:
     """Whole-body QP weight of the centroidal momentum task."""
     force_task_weight: float = 1e-3
     """Whole-body QP weight of the contact-force task."""
+    dcm_guard: bool = True
+    """Hand the CoM over to ``mpc``'s DCM law (footstep plan, CoP on the stance foot) while the
+    capture point is outside the support region (``guard_along_m``, ``guard_across_m``), and
+    for the rest of that step."""
+    guard_along_m: float = 0.0
+    """Support region along the stance foot: the DCM law's CoP (before its clamp to the foot)
+    within the toe-heel segment extended by this much at either end [m]."""
+    guard_across_m: float = 0.03
+    """Support region across the stance foot: that CoP within this distance of the foot's line [m]."""
 
 
 @dataclass
@@ -308,13 +322,17 @@ def _solver_options(plugin: str, tolerance: float) -> dict:
 
 class CentroidalMpcController(MpcController):
     name = "centroidal_mpc"
+    predicts_touchdown = False
+    """Touchdown from the observed contacts only: with the predicted ones (``mpc``'s), its 10 ms
+    runs fell (1.0 floor, seed 0, at 3.9 s; without: no fall), the plan re-solved onto a foot
+    that was not yet on the floor."""
 
     def __init__(self, config: CentroidalConfig | None = None, **overrides):
         """``overrides``: CentroidalConfig fields (``walking`` for the gait's MpcConfig)."""
         self.ccfg = cfg = dataclasses.replace(config or CentroidalConfig(), **overrides)
         super().__init__(cfg.walking)
         self.mass_kg = float(pin.computeTotalMass(self.robot.model))
-        self.centroidal = CentroidalQP(cfg, self.mass_kg, self.qp.cfg.friction)
+        self.centroidal = CentroidalQP(cfg, self.mass_kg, cfg.plan_friction_factor * self.qp.cfg.friction)
         self.pin_data = self.robot.new_data()
         period = cfg.walking.plan_period_s if cfg.solve_period_s is None else cfg.solve_period_s
         self.solve_every = max(1, int(round(period / cfg.walking.control_period_s)))
@@ -324,7 +342,10 @@ class CentroidalMpcController(MpcController):
         self.centroidal.reset()
         self.plan: CentroidalPlan | None = None
         self._solved_step: float | None = -1.0
-        self.cstats = {"mpc_solves": 0, "mpc_failures": 0, "mpc_solve_time_s": []}
+        self.cstats = {"mpc_solves": 0, "mpc_failures": 0, "mpc_solve_time_s": [], "guard_steps": 0, "guard_ticks": 0}
+        self._guard_step: float | None = None
+        """Start of the step in which the DCM law took over (None: not yet)."""
+        self._guard_trace = (np.nan, np.nan)
 
     # ---------------------------------------------------------------- the horizon
     def _schedule(self, elapsed: float | None) -> tuple[np.ndarray, np.ndarray]:
@@ -416,6 +437,12 @@ class CentroidalMpcController(MpcController):
             self._solved_step = step_key
         if self.plan is None:  # the MPC failed: the DCM law for this tick
             return super()._balance_tasks(t, elapsed, stance_pts)
+        if elapsed is not None:
+            self._guard_trace = self.support_margin(elapsed)
+        if elapsed is not None and cfg.dcm_guard and self._guarded():
+            tasks = super()._balance_tasks(t, elapsed, stance_pts)
+            self._balance_trace.update(support=self._guard_trace, guarded=True)
+            return tasks
         plan = self.plan
         k = min(int((t - plan.t_s) / plan.knot_s), len(plan.forces) - 1)
         forces = plan.forces[k] * stance_pts[:, None]  # a point that left the floor carries nothing
@@ -425,9 +452,36 @@ class CentroidalMpcController(MpcController):
         moment = cross(qp.p_points - qp.com, forces).sum(0)
         L_now = self._momentum()
         ldot = moment + cfg.momentum_kd * (L_ref - L_now)
-        self._balance_trace = dict(xi=None, cop=None, com_acc_des=com_acc.copy(), force_plan=forces.copy())
+        self._balance_trace = dict(xi=None, cop=None, com_acc_des=com_acc.copy(), force_plan=forces.copy(),
+                                   support=self._guard_trace, guarded=False)
         return [qp.com_task(com_acc, cfg.walking.com_weight), qp.momentum_task(ldot, cfg.momentum_task_weight),
                 qp.force_task(forces, stance_pts, cfg.force_task_weight)]
+
+    def support_margin(self, elapsed: float) -> tuple[float, float]:
+        """How far the DCM law's centre of pressure lies outside the stance foot [m]: (along
+        the foot beyond toe or heel, across its line); <= 0 along: on the foot."""
+        qp = self.qp
+        xi = qp.com[:2] + qp.com_vel[:2] / omega(self.step_cfg.z0_m)
+        cop = self.dcm_cop(elapsed, xi)
+        toe, heel = (qp.p_points[k][:2] for k in self.foot_points(self.state.stance))
+        d = toe - heel
+        length = float(np.hypot(*d))
+        along = float(np.dot(cop - heel, d)) / length
+        across = abs(float(d[0] * (cop - heel)[1] - d[1] * (cop - heel)[0])) / length
+        return max(-along, along - length), across
+
+    def _guarded(self) -> bool:
+        """Whether the DCM law has the CoM now: the capture point left the support region in
+        this step (``support_margin`` of this tick; it keeps the CoM until the next touchdown)."""
+        cfg, st = self.ccfg, self.state
+        along, across = self._guard_trace
+        if along > cfg.guard_along_m or across > cfg.guard_across_m:
+            if self._guard_step != st.step_start_s:
+                self.cstats["guard_steps"] += 1
+            self._guard_step = st.step_start_s
+        guarded = self._guard_step == st.step_start_s
+        self.cstats["guard_ticks"] += int(guarded)
+        return guarded
 
     def _momentum(self) -> np.ndarray:
         pin.computeCentroidalMomentum(self.robot.model, self.pin_data, self.q, self.v)
@@ -437,4 +491,5 @@ class CentroidalMpcController(MpcController):
         times = np.asarray(self.cstats["mpc_solve_time_s"]) if self.cstats["mpc_solve_time_s"] else np.zeros(1)
         return {**super().diagnostics(), "mpc_solves": self.cstats["mpc_solves"],
                 "mpc_failures": self.cstats["mpc_failures"], "mpc_solve_ms_mean": float(times.mean() * 1e3),
-                "mpc_solve_ms_p99": float(np.percentile(times, 99) * 1e3), "mpc_solver": self.ccfg.solver}
+                "mpc_solve_ms_p99": float(np.percentile(times, 99) * 1e3), "mpc_solver": self.ccfg.solver,
+                "guard_steps": self.cstats["guard_steps"], "guard_ticks": self.cstats["guard_ticks"]}

@@ -21,7 +21,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from controllers.mpc.dcm import FootstepPlanner, StepConfig, omega
+from controllers.mpc.latency import CommandHistory, DelayEstimator, contact_rows, mujoco_from_pinocchio, predict_state
 from controllers.mpc.swing import hermite, swing_height
+from controllers.mpc.terrain import GROUND_SAMPLE_TICKS, GroundPlane
 from controllers.wbc.balance import arm_servo_torque, pd_hold_torque, qp_diagnostics
 from controllers.wbc.qp import WbcConfig, WholeBodyQP
 from sim.controller import Observation
@@ -45,6 +47,8 @@ class MpcConfig:
     friction_margin: float = 0.5
     """The friction pyramids use this fraction of ``floor_friction`` (``WbcConfig``)."""
     step_time_s: float = 0.22
+    step_width_m: float = StepConfig.nominal_width_m
+    """Nominal lateral distance between the feet [m] (the footstep plan's ``StepConfig.nominal_width_m``)."""
     max_step_time_s: float = 0.30
     swing_apex_m: float = 0.035
     swing_apex_time_s: float = 0.11
@@ -89,6 +93,30 @@ class MpcConfig:
     fallback_hold_s: float = 0.01
     """A failed QP solve repeats the last torques if they are this recent, else holds the
     nominal pose with the joint PD gains."""
+    loop_delay_s: float | None = None
+    """Actuation plus sensing delay [s] over which the state is predicted before planning
+    (``controllers.mpc.latency``). None: estimated while standing before the first step from
+    the robot's response to the controller's own torques, so the controller expects the delay
+    of the condition it runs in (0 under the harness's default: no prediction, unchanged)."""
+    max_loop_delay_s: float = 0.04
+    """Largest delay the estimate considers [s] (candidates every ``delay_resolution_s``)."""
+    delay_resolution_s: float = 0.001
+    """Spacing of the candidate delays and integration step of the prediction [s]."""
+    delay_min_data_s: float = 0.1
+    """The estimate is used after this long of standing (until then: no prediction) [s]."""
+    delay_damping_s: float = 0.02
+    """With a loop delay D the task's damping gains (base, CoM height, swing, posture, weight
+    shift) are divided by 1 + D / this: the predicted velocities are the noisiest part of the
+    prediction (``mpc`` at 20 ms on a 0.7 floor, seed 1: full gains fell at 2.3 s, halved walked)."""
+    predicted_touch_margin_m: float = 0.001
+    """With a delay, a point off the floor counts as touching (touchdown) when its predicted
+    height is within this of the touching points' observed height [m] (``predicts_touchdown``)."""
+
+    def __post_init__(self):
+        if self.loop_delay_s is not None and self.loop_delay_s < 0:
+            raise ValueError(f"loop_delay_s must be >= 0 or None, got {self.loop_delay_s}")
+        if not self.delay_resolution_s > 0 or self.max_loop_delay_s < 0 or not self.delay_damping_s > 0:
+            raise ValueError("delay_resolution_s and delay_damping_s must be > 0 and max_loop_delay_s >= 0")
 
 
 @dataclass
@@ -147,7 +175,7 @@ class MpcController:
         self.robot = build_pinocchio(self.mj)
         self.leg_v = self.index.leg_dof
         self.qp = WholeBodyQP(self.robot, self.leg_v, self.wbc_config(), joint_damping=self.mj.dof_damping.copy())
-        self.step_cfg = StepConfig(step_time_s=cfg.step_time_s)
+        self.step_cfg = StepConfig(step_time_s=cfg.step_time_s, nominal_width_m=cfg.step_width_m)
         self.planner = FootstepPlanner(self.step_cfg)
         self.arm_ctrl = np.zeros(self.mj.nu)
         self.arm_ctrl[self.index.arm_act] = NOMINAL_ARM_Q
@@ -155,6 +183,11 @@ class MpcController:
         """Set to a list to record, per control tick, the planner's and the WBC's internals."""
         self.last_solution = None
         """The whole-body QP's solution of the last tick (torques, accelerations, forces)."""
+
+    predicts_touchdown = True
+    """With a delay, touchdown is also detected on the predicted state (``predicted_touch_margin_m``):
+    at 20 ms the observed contacts are 20 ms old (``mpc``: mean speed 0.180 -> 0.148 m/s at a
+    command of 0.15, seed 0)."""
 
     def wbc_config(self) -> WbcConfig:
         """The whole-body QP's configuration: solver and friction from ``MpcConfig``, the
@@ -167,16 +200,70 @@ class MpcController:
     def reset(self, obs: Observation) -> None:
         self.qp.reset_solver()
         self.planner.reset()
+        cfg = self.cfg
+        self.commands = CommandHistory(len(self.leg_v), keep_s=cfg.max_loop_delay_s + 0.01)
+        """The torques returned so far (the ones still in flight are the prediction's input)."""
+        candidates = np.arange(0.0, cfg.max_loop_delay_s + 1e-9, cfg.delay_resolution_s)
+        self.delay_estimator = None if cfg.loop_delay_s is not None else DelayEstimator(
+            self.robot, self.leg_v, self.mj.dof_damping, candidates)
+        self._t0_s = obs.t_s
         self._update(obs)
         self.state = WalkingState(t0_s=obs.t_s, z_com_m=self.qp.com[2],
                                   yaw_des_rad=math.atan2(self.qp.R_base[1, 0], self.qp.R_base[0, 0]), stance=LEFT)
+        self.ground = GroundPlane()
+        """The ground under the feet (controllers.mpc.terrain): landing height and CoM height."""
+        self.ground.reset(self.qp.p_points)  # standing: all four foot points are on the ground
+        self.com_above_ground_m = self.qp.com[2] - self.ground.height_m(self.qp.com)
 
     def _update(self, obs: Observation):
+        """The state the next torques will act on: the observed one, predicted over the loop
+        delay when there is one (``loop_delay``); ``q_leg`` / ``qd_leg`` follow it."""
         priv = obs.privileged
         self.qpos, self.qvel = priv.qpos, priv.qvel
         self.q, self.v = q_from_mujoco(priv.qpos), v_from_mujoco(priv.qpos, priv.qvel)
-        self.qp.update(self.q, self.v)
         self.contact = priv.foot_contact  # (4,) toe_r, heel_r, toe_l, heel_l
+        self.q_leg, self.qd_leg = obs.q, obs.qd
+        delay = self.loop_delay(obs)
+        self.damping_scale = 1.0 / (1.0 + delay / self.cfg.delay_damping_s)
+        """Factor on the tasks' damping gains at this tick (1 without a delay)."""
+        self.qp.update(self.q, self.v)
+        if delay > 0:
+            self._predict(obs.t_s, delay)
+
+    def loop_delay(self, obs: Observation) -> float:
+        """The delay predicted over at this tick [s]: ``MpcConfig.loop_delay_s``, or the running
+        estimate (fed while standing before the first step, then fixed)."""
+        cfg, est = self.cfg, self.delay_estimator
+        if est is None:
+            return cfg.loop_delay_s
+        standing = obs.t_s - self._t0_s
+        if standing < cfg.stand_before_s:
+            tau_ext = arm_servo_torque(self.mj, self.index, self.qpos, self.qvel, self.arm_ctrl)
+            est.observe(obs.t_s, self.q, self.v, self.contact, tau_ext, self.commands)
+        return est.estimate_s if standing >= cfg.delay_min_data_s else 0.0
+
+    def _predict(self, t_s: float, delay_s: float) -> None:
+        """Replace the observed state by its prediction ``delay_s`` ahead under the commands in
+        flight (Pinocchio's dynamics at the observed state, the touching points held)."""
+        qp, step = self.qp, self.cfg.delay_resolution_s
+        n = max(1, int(round(delay_s / step)))
+        step = delay_s / n
+        times = t_s + (np.arange(n) + 0.5) * step
+        torques = self.commands.applied(times, np.array([delay_s]))[0]
+        # the touching points are held: the commands in flight were made for the contacts of
+        # their time (at a lift-off the foot leaves the floor only when its torques arrive)
+        C, Cdot_v = contact_rows(qp.J_points, qp.Jdot_v_points, qp.p_points, self.contact)
+        tau_ext = arm_servo_torque(self.mj, self.index, self.qpos, self.qvel, self.arm_ctrl)
+        q, v = predict_state(self.robot.model, self.q, self.v, qp.M, qp.h, C, Cdot_v, tau_ext, self.leg_v, torques, step)
+        qpos, qvel = mujoco_from_pinocchio(q, v)
+        legs_q, legs_v = self.index.leg_qpos, self.leg_v
+        self.q_leg = self.q_leg + (qpos[legs_q] - self.qpos[legs_q])
+        self.qd_leg = self.qd_leg + (qvel[legs_v] - self.qvel[legs_v])
+        touching_z = qp.p_points[self.contact, 2]
+        self.q, self.v, self.qpos, self.qvel = q, v, qpos, qvel
+        qp.update(q, v)
+        if len(touching_z) and self.predicts_touchdown:  # touchdowns within the delay: the observed contacts are that old
+            self.contact = self.contact | (qp.p_points[:, 2] <= touching_z.mean() + self.cfg.predicted_touch_margin_m)
 
     def foot_points(self, foot: int) -> tuple[int, int]:
         return (0, 1) if foot == RIGHT else (2, 3)
@@ -187,7 +274,14 @@ class MpcController:
 
     # ------------------------------------------------------------------ control
     def act(self, obs: Observation) -> np.ndarray:
+        tau = self._act(obs)
+        standing = obs.t_s - self._t0_s < self.cfg.stand_before_s
+        self.commands.record(obs.t_s, tau, trim=not (standing and self.delay_estimator is not None))
+        return tau
+
+    def _act(self, obs: Observation) -> np.ndarray:
         self._update(obs)
+        self._follow_ground()
         t = obs.t_s - self.state.t0_s
         qp, cfg = self.qp, self.cfg
         if t >= cfg.stand_before_s:
@@ -197,8 +291,8 @@ class MpcController:
         tasks += self._balance_tasks(t, elapsed, stance_pts)
         yaw_rate = float(self.state.command[2])
         self.state.yaw_des_rad += yaw_rate * self.control_period_s
-        tasks.append(qp.upright_task(cfg.base_kp, cfg.base_kd, cfg.base_weight, self.state.yaw_des_rad, yaw_rate))
-        posture = cfg.posture_kp * (NOMINAL_LEG_Q - obs.q) - cfg.posture_kd * obs.qd
+        tasks.append(qp.upright_task(cfg.base_kp, cfg.base_kd * self.damping_scale, cfg.base_weight, self.state.yaw_des_rad, yaw_rate))
+        posture = cfg.posture_kp * (NOMINAL_LEG_Q - self.q_leg) - cfg.posture_kd * self.damping_scale * self.qd_leg
         tasks.append(qp.posture_task(self.leg_v, posture, cfg.posture_weight))
         tau_ext = arm_servo_torque(self.mj, self.index, self.qpos, self.qvel, self.arm_ctrl)
         sol = self.last_solution = qp.solve_tasks(tasks, stance_pts, tau_ext)
@@ -215,7 +309,7 @@ class MpcController:
             self.state.stats["failures"] += 1
             if self.state.last_tau is not None and obs.t_s - self.state.last_tau_t_s < cfg.fallback_hold_s:
                 return self.state.last_tau  # a single failed solve: keep the last torques
-            return pd_hold_torque(obs.q, obs.qd)
+            return pd_hold_torque(self.q_leg, self.qd_leg)
         self.state.last_tau, self.state.last_tau_t_s = np.clip(sol.tau[self.leg_v - 6], -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM), obs.t_s
         return self.state.last_tau
 
@@ -258,17 +352,23 @@ class MpcController:
         com_acc = np.zeros(3)
         if elapsed is None:
             cop = self._weight_shift_goal(t)
-            com_acc[:2] = cfg.stand_com_kp * (cop - com[:2]) - cfg.stand_com_kd * com_vel[:2]
+            com_acc[:2] = cfg.stand_com_kp * (cop - com[:2]) - cfg.stand_com_kd * self.damping_scale * com_vel[:2]
         else:
-            # DCM feedback on the CoP: xi_ref is where the DCM must be for the planned step
-            T, stance_center = self.state.step_duration_s, self.foot_center(self.state.stance)[:2]
-            xi_ref = self.state.plan_dcm_end - (self.state.plan_dcm_end - stance_center) * (
-                1.0 - math.exp(-w * max(T - elapsed, 0.0)))
-            cop = self._clamp_to_foot(stance_center + cfg.dcm_gain * (xi - xi_ref), self.state.stance)
+            cop = self._clamp_to_foot(self.dcm_cop(elapsed, xi), self.state.stance)
             com_acc[:2] = w * w * (com[:2] - cop)
-        com_acc[2] = cfg.com_height_kp * (self.state.z_com_m - com[2]) - cfg.com_height_kd * com_vel[2]
+        com_acc[2] = cfg.com_height_kp * (self.state.z_com_m - com[2]) - cfg.com_height_kd * self.damping_scale * com_vel[2]
         self._balance_trace = dict(xi=xi.copy(), cop=cop.copy(), com_acc_des=com_acc.copy())
         return [qp.com_task(com_acc, cfg.com_weight)]
+
+    def dcm_cop(self, elapsed: float, xi: np.ndarray) -> np.ndarray:
+        """The centre of pressure (xy, before the clamp to the foot) of the DCM law: the stance
+        foot's centre plus ``dcm_gain`` times the DCM's lead on ``xi_ref``, where the DCM must be
+        now for the planned step."""
+        w = omega(self.step_cfg.z0_m)
+        T, stance_center = self.state.step_duration_s, self.foot_center(self.state.stance)[:2]
+        xi_ref = self.state.plan_dcm_end - (self.state.plan_dcm_end - stance_center) * (
+            1.0 - math.exp(-w * max(T - elapsed, 0.0)))
+        return stance_center + self.cfg.dcm_gain * (xi - xi_ref)
 
     def _trace_balance(self) -> dict:
         return self._balance_trace
@@ -358,18 +458,32 @@ class MpcController:
         self.state.swing_ref = [(p_ref[j, :2].copy(), v_ref[j, :2].copy()) for j in range(2)]
         p_ref[:, 2], v_ref[:, 2], a_ref[:, 2] = self._swing_height(start[:, 2], elapsed, T)
         vel = self.qp.J_points[points] @ self.v  # (2, 3)
-        acc = a_ref + cfg.swing_kp * (p_ref - self.qp.p_points[points]) + cfg.swing_kd * (v_ref - vel)
+        acc = a_ref + cfg.swing_kp * (p_ref - self.qp.p_points[points]) + cfg.swing_kd * self.damping_scale * (v_ref - vel)
         return [self.qp.point_task(k, acc[j], cfg.swing_weight) for j, k in enumerate(points)]
 
+    def _follow_ground(self) -> None:
+        """Add the touching foot points to the ground estimate (every ``GROUND_SAMPLE_TICKS``) and
+        hold the CoM at its standing height above the ground under it."""
+        if self.state.ticks % GROUND_SAMPLE_TICKS == 0 and self.contact.any():
+            self.ground.add(self.qp.p_points[self.contact])
+        self.state.z_com_m = self.ground.height_m(self.qp.com) + self.com_above_ground_m
+
     def _swing_height(self, z_start, elapsed: float, T: float) -> tuple:
-        """Height reference (position, velocity, acceleration) from ``z_start`` (a float or (k,))."""
+        """Height reference (position, velocity, acceleration) from ``z_start`` (a float or (k,)):
+        landing on the ground estimate's height under the footstep target (relative to the stance
+        foot's measured height), its apex above the higher of that, its start and the stance foot."""
         cfg = self.cfg
-        z_ground = float(np.mean(self.qp.p_points[list(self.foot_points(self.state.stance)), 2]))
+        stance = self.qp.p_points[list(self.foot_points(self.state.stance))]
+        stance_z = float(stance[:, 2].mean())
+        z_ground = stance_z if self.state.target is None else \
+            stance_z + self.ground.gradient @ (np.asarray(self.state.target)[:2] - stance[:, :2].mean(axis=0))
         return swing_height(z_start, z_ground, elapsed, T, cfg.swing_apex_m, cfg.swing_apex_time_s,
-                            cfg.touchdown_depth_m, cfg.touchdown_speed_mps)
+                            cfg.touchdown_depth_m, cfg.touchdown_speed_mps, z_clear=np.maximum(stance_z, z_start))
 
     def diagnostics(self) -> dict:
         st = self.state.stats
         return {**qp_diagnostics(st["solves"], st["failures"], st["solve_time_s"]),
                 **{k: st[k] for k in ("plan_failures", "steps", "early_touchdowns", "late_touchdowns", "shortened_steps")},
-                "uses_privileged_state": True}
+                "uses_privileged_state": True,
+                **dict(zip(("ground_pitch_deg", "ground_roll_deg"), np.degrees(np.arctan(self.ground.gradient)).tolist())),
+                "loop_delay_s": self.cfg.loop_delay_s if self.delay_estimator is None else self.delay_estimator.estimate_s}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 
 def hermite(p0: float, v0: float, p1: float, v1: float, duration_s: float, t_s: float) -> tuple[float, float, float]:
     """Cubic from (p0, v0) to (p1, v1) over duration_s: position, velocity, acceleration at t_s."""
@@ -16,12 +18,15 @@ def hermite(p0: float, v0: float, p1: float, v1: float, duration_s: float, t_s: 
 
 
 def swing_height(z_start: float, z_ground: float, elapsed_s: float, step_time_s: float, apex_m: float,
-                 apex_time_s: float, touchdown_depth_m: float, touchdown_speed_mps: float) -> tuple[float, float, float]:
+                 apex_time_s: float, touchdown_depth_m: float, touchdown_speed_mps: float,
+                 z_clear=None) -> tuple[float, float, float]:
     """Height (position, velocity, acceleration) of the swing foot: up to ``apex_m`` above the
-    ground by ``apex_time_s`` (at most 0.8 of the step), then down to ``touchdown_depth_m``
-    below the ground at the step's end, arriving at ``touchdown_speed_mps``; after the step's
-    end it keeps descending at that speed (a late touchdown still lands)."""
-    z_apex, z_land = z_ground + apex_m, z_ground - touchdown_depth_m
+    ground (above ``z_clear`` if that is higher: e.g. the stance foot's ground on a slope) by
+    ``apex_time_s`` (at most 0.8 of the step), then down to ``touchdown_depth_m`` below the
+    ground at the step's end, arriving at ``touchdown_speed_mps``; after the step's end it
+    keeps descending at that speed (a late touchdown still lands)."""
+    z_apex = (z_ground if z_clear is None else np.maximum(z_ground, z_clear)) + apex_m
+    z_land = z_ground - touchdown_depth_m
     t_apex = min(apex_time_s, 0.8 * step_time_s)
     if elapsed_s < t_apex:
         return hermite(z_start, 0.0, z_apex, 0.0, t_apex, elapsed_s)

@@ -22,10 +22,20 @@ from controllers.mpc.controller import MpcConfig, MpcController
 
 LOW_IMPACT_SWING = {"swing_apex_m": 0.025, "touchdown_speed_mps": 0.05}
 """``MpcConfig`` fields of the lower-impact swing."""
+LOW_FRICTION_GAIT = {"step_width_m": 0.10, "stand_before_s": 1.0, "stand_com_kp": 15.0, "stand_com_kd": 8.0,
+                     "friction_margin": 0.65}
+"""``MpcConfig`` fields of a gentler gait for a slippery floor (``docs/mpc.md``): feet 10 cm apart
+instead of 15 (the LIPM's lateral CoM acceleration w^2 (c - p) is bounded by the half-width:
+5 cm x 25 / s^2 = 1.3 m/s^2, a force ratio of 0.13), a slower weight shift before the first
+step, and pyramids at 0.65 of the floor (their corners, mu sqrt 2, still inside its cone)."""
 
 
 def mpc_on_0_3() -> MpcController:
     return MpcController(floor_friction=0.3)
+
+
+def mpc_gentle_on_0_3() -> MpcController:
+    return MpcController(floor_friction=0.3, **LOW_FRICTION_GAIT)
 
 
 def mpc_on_0_5() -> MpcController:

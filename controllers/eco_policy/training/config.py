@@ -52,6 +52,9 @@ class Pipeline:
     """Training pushes: largest force per horizontal axis (N) at r = robust_max_scale."""
     push_duration_s: float = 0.001
     """Training pushes: duration (s); the paper's 1 ms (the impulse is kept at 2 ms physics)."""
+    terrain_slope_deg: float = 4.0
+    """Terrain: each episode's floor plane is pitched and rolled by up to this (deg) at r =
+    robust_max_scale (the ramp scales it like the randomization; 0: level floor only)."""
     robust_hold_iterations: int = 20
     """robust ends after this many iterations at r = robust_max_scale ..."""
     robust_max_iterations: int = 300

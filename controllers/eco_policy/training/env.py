@@ -31,6 +31,7 @@ from sim.metrics import electrical_power
 from sim.rotations import (
     cos_tilt, euler_xyz, from_heading_frame, quat_from_euler_xyz, rotate, rotate_inverse, to_heading_frame,
 )
+from sim.terrain import Terrain, plane_quat
 from sim.robot import (
     KD_LEG, KP_LEG, LEG_JOINT_KINDS, NOMINAL_ARM_Q, NOMINAL_LEG_Q, RobotIndex, load_model, nominal_qpos,
     set_leg_actuation,
@@ -206,6 +207,10 @@ class BruceVecEnv:
         self.push_left_s = 0.0
         """Time left of the push in progress (s; pushes longer than a policy step are held)."""
         self.friction = np.ones(n)
+        self.ground_gradient = np.zeros((n, 2))
+        """(dh/dx, dh/dy) of each robot's floor plane (terrain randomization; 0 = level)."""
+        self.nominal_foot_xy = data.site_xpos[idx.foot_sites, :2].copy()
+        self._scratch_data = data
         self.mass = np.full(n, float(self.model.body_subtreemass[0]))
         self.obs_hist = np.zeros((n, config.obs_frames, spec.OBS_FRAME), dtype=np.float32)
         self.critic_hist = np.zeros((n, config.critic_frames, spec.CRITIC_FRAME), dtype=np.float32)
@@ -254,11 +259,23 @@ class BruceVecEnv:
         kd = KD_LEG * strength * (u(dr.kd_factor, 1.0) if dr.kd_factor is not None else 1.0)
         set_leg_actuation(m, "position", kp, kd, idx)
         self.mass[i] = float(m.body_mass.sum())
+        if dr.has_terrain:
+            terrain = Terrain(slope_deg=u(dr.slope_deg, 0.0) if dr.slope_deg is not None else 0.0,
+                              side_slope_deg=u(dr.side_slope_deg, 0.0) if dr.side_slope_deg is not None else 0.0)
+            m.geom_quat[idx.floor_geom] = plane_quat(terrain)
+            mujoco.mj_setConst(m, self._scratch_data)  # the floor's frame is no longer the world's (geom_sameframe)
+            self.ground_gradient[i] = terrain.gradient
+
+    def ground_height(self, xy: np.ndarray, rows=slice(None)) -> np.ndarray:
+        """Floor height under world points ``xy`` (n, ..., 2) of the robots ``rows``."""
+        g = self.ground_gradient[rows]
+        g = g.reshape(g.shape[:1] + (1,) * (xy.ndim - 2) + (2,))
+        return (xy * g).sum(axis=-1)
 
     def _reset_envs(self, ids: np.ndarray) -> None:
         if len(ids) == 0:
             return
-        cfg, k = self.cfg, len(ids)
+        cfg, k, idx = self.cfg, len(ids), self.index
         if cfg.randomization.needs_model_copies:
             for i in ids:
                 self._randomize_model(int(i))
@@ -268,6 +285,9 @@ class BruceVecEnv:
             rpy = self.rng.uniform(-tilt, tilt, (k, 3))
             state[:, self.sl_base_quat] = quat_from_euler_xyz(rpy)
         state[:, self.sl_time] = 0.0
+        if cfg.randomization.has_terrain:  # the highest foot point on the floor plane
+            lift = (self.nominal_foot_xy[None] * self.ground_gradient[ids][:, None]).sum(axis=-1).max(axis=1)
+            state[:, self.sl_qpos.start + idx.base_pos.start + 2] += lift
         self.state[ids] = state
         self.commands[ids] = np.stack([self.rng.uniform(*cfg.command_vx_mps, k), self.rng.uniform(*cfg.command_vy_mps, k),
                                        self.rng.uniform(*cfg.command_yaw_radps, k)], axis=1)
@@ -389,7 +409,8 @@ class BruceVecEnv:
         energy_cost = step_energy_cost_w(tau, qd, cfg.energy_model, power)
         last = sens[:, -1]
         qpos, qvel = self.state[:, self.sl_qpos], self.state[:, self.sl_qvel]
-        low, tilted, touching = fall_flags(qpos[:, idx.base_pos][:, 2], cos_tilt(qpos[:, idx.base_quat]),
+        base = qpos[:, idx.base_pos]
+        low, tilted, touching = fall_flags(base[:, 2] - self.ground_height(base[:, :2]), cos_tilt(qpos[:, idx.base_quat]),
                                            last[:, idx.sens_floor_contact], cfg.fall)
         fallen = low | tilted | touching
         timed_out = (self.episode_step >= cfg.episode_steps) & ~fallen
@@ -423,7 +444,7 @@ class BruceVecEnv:
         contact = foot_force > 1.0
         foot_pos = sensors[:, idx.sens_foot_pos].reshape(-1, 2, 2, 3)  # (n, foot, point, xyz)
         foot_vel = sensors[:, idx.sens_foot_vel].reshape(-1, 2, 2, 3)
-        foot_height = foot_pos[..., 2].min(axis=2) - R.FOOT_RADIUS_M
+        foot_height = (foot_pos[..., 2] - self.ground_height(foot_pos[..., :2])).min(axis=2) - R.FOOT_RADIUS_M
         first_contact = contact & ~self.contact_prev
         self.air_time += cfg.policy_dt_s
         air_time = self.air_time.copy()
@@ -441,7 +462,7 @@ class BruceVecEnv:
             contact=contact, foot_height=foot_height, stance=spec.stance_mask(self.phase()),
             roll_pitch=rpy[:, :2], gravity_b=gravity_b, foot_force=foot_force,
             q_yaw_roll=qpos[:, idx.leg_qpos[self.yaw_roll]], q0_yaw_roll=NOMINAL_LEG_Q[self.yaw_roll],
-            base_height=qpos[:, idx.base_pos][:, 2], self_contact=sensors[:, idx.sens_self_contact][:, 0],
+            base_height=qpos[:, idx.base_pos][:, 2] - self.ground_height(qpos[:, idx.base_pos][:, :2]), self_contact=sensors[:, idx.sens_self_contact][:, 0],
             action=self.actions, action_prev=self.actions_prev, action_prev2=self.actions_prev2,
             feet_lateral=feet_lateral, mean_vel_xy=self.mean_vel_xy.copy(), base_acc=(v - self.vel_prev) / cfg.policy_dt_s,
             qdd=(qd - self.qd_prev) / cfg.policy_dt_s, power=power,

@@ -6,8 +6,9 @@
    for ``walk_hold_iterations`` and the robots fall less than once per ``min_time_between_falls_s``.
 2. **track**: the walker-start rollout (102 x 240, GAE lambda 1), the commands of the energy
    phase and the gait-cycle speed term: ends when the speed is on the command.
-3. **robust**: domain randomization, observation noise, pushes and velocity impulses, ramped by
-   the gated robustness ramp up to ``robust_max_scale``; ends once r has stayed there.
+3. **robust**: domain randomization, observation noise, pushes and velocity impulses and sloped
+   floors (``terrain_slope_deg``), ramped by the gated robustness ramp up to
+   ``robust_max_scale``; ends once r has stayed there.
 4. **energy**: ECO's threshold moves from the gait's own training energy (measured at the
    phase's start: no cliff) to ``energy_threshold_j``, with the PID multiplier; PPO's penalty
    rises to ``ppo_energy_coef``. Runs to the end of the run.
@@ -66,8 +67,11 @@ def next_phase_config(cfg, phase: str, rows: list[dict]):
         return dataclasses.replace(cfg, env=env, algo=algo, steps_per_env=p.walker_steps_per_env)
     if phase == "robust":
         env = robust_env(env, True)
+        slope = (-p.terrain_slope_deg / p.robust_max_scale, p.terrain_slope_deg / p.robust_max_scale) \
+            if p.terrain_slope_deg else None  # the ramp scales ranges by r: +-terrain_slope_deg at r_max
         env = dataclasses.replace(env, perturbations=dataclasses.replace(
-            env.perturbations, push_force_n=p.push_force_n, push_duration_s=p.push_duration_s))
+            env.perturbations, push_force_n=p.push_force_n, push_duration_s=p.push_duration_s),
+            randomization=dataclasses.replace(env.randomization, slope_deg=slope, side_slope_deg=slope))
         ramp = dataclasses.replace(cfg.robust_ramp, start_scale=0.0, step=p.robust_step, max_scale=p.robust_max_scale,
                                    hold_multipliers=True)
         return dataclasses.replace(cfg, env=env, robust_ramp=ramp)

@@ -37,6 +37,10 @@ class Randomization:
     """Factor on the PD damping."""
     init_euler_rad: float = 0.1
     """Initial roll / pitch / yaw drawn from +-this (rad)."""
+    slope_deg: tuple | None = None
+    """Terrain: pitch of the floor plane per episode (deg; positive rises along +x; not in the paper)."""
+    side_slope_deg: tuple | None = None
+    """Terrain: roll of the floor plane per episode (deg; positive rises along +y; not in the paper)."""
 
     @staticmethod
     def off() -> "Randomization":
@@ -46,7 +50,11 @@ class Randomization:
     def needs_model_copies(self) -> bool:
         return any(v is not None for v in (self.payload_kg, self.com_shift_m, self.floor_friction, self.restitution,
                                            self.motor_strength, self.joint_friction_nm, self.armature_add,
-                                           self.kp_factor, self.kd_factor))
+                                           self.kp_factor, self.kd_factor, self.slope_deg, self.side_slope_deg))
+
+    @property
+    def has_terrain(self) -> bool:
+        return self.slope_deg is not None or self.side_slope_deg is not None
 
 
 @dataclass(frozen=True)

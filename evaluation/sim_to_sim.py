@@ -1,0 +1,372 @@
+"""Sim-to-sim: every controller in MuJoCo and in Drake, one table, and what breaks where a policy does not transfer.
+
+    python -m evaluation.sim_to_sim --work results/sim_to_sim --out docs/sim_to_sim.md
+
+Runs, into ``--work`` (resumable: each part is an ordinary resumable run of its own command):
+``compare-<engine>/``: :mod:`evaluation.compare` of every controller at 0.10 / 0.15 / 0.20 m/s
+(``--runs`` nominal runs of ``--duration`` s, every run's record kept), and ``push-<engine>/``:
+:mod:`evaluation.push`, the 8-direction push thresholds (0.1 s pushes at lift-off, walking at
+0.1 m/s), for ``mujoco`` and ``drake``. It then writes ``--out`` (the tables, a verdict per
+controller, the gait diagnostics and a trace figure per controller next to it).
+
+A controller **transfers** when in Drake no run falls and, at every speed, its mean speed is within
+``SPEED_TOLERANCE`` and its power within ``POWER_TOLERANCE`` of its MuJoCo values (the bars of
+issue 36). Where it does not, :func:`gait_diagnostics` of the records says what differs: contacts
+(time with no foot on the floor, peak contact force), slip (speed of the foot points while they
+touch the floor) and timing (touchdowns per second, stance duration).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+ENGINES_COMPARED = ("mujoco", "drake")
+CONTROLLERS = "mpc,centroidal_mpc,ppo,eco,student"
+LEARNED = ("ppo", "eco", "student")
+SPEEDS = "0.1,0.15,0.2"
+SPEED_TOLERANCE = 0.15
+"""Largest relative difference of a transferring controller's mean speed from its MuJoCo speed."""
+POWER_TOLERANCE = 0.30
+"""Largest relative difference of a transferring controller's power from its MuJoCo power."""
+CONTACT_N = 1.0
+"""A foot point touches the floor above this normal force [N] (as the harness's push triggers)."""
+TRACE_SPEED = 0.15
+"""Speed of the runs shown in the trace figures [m/s]."""
+CONTACT_PROBES = ("floor_timeconst_s=0.01", "friction=2.0")
+"""MuJoCo runs with a stiffer contact (solref time constant 0.01 s instead of 0.02) and more
+friction: whether a controller's gait depends on MuJoCo's soft contact and its creep."""
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What the sim-to-sim comparison runs."""
+
+    controllers: str = CONTROLLERS
+    """Comma-separated controller names."""
+    runs: int = 3
+    """Nominal runs per controller, speed and engine."""
+    duration_s: float = 20.0
+    """Episode length, warm-up included [s]."""
+    push_max_force_n: float = 40.0
+    """Upper end of the push bisection [N] (MuJoCo's weakest thresholds are 8-11 N)."""
+    jobs: int = 1
+    """Worker processes of each part."""
+
+
+def run_parts(work: Path, s: Settings) -> None:
+    """The comparisons first (both engines), then the push sweeps (MuJoCo, then Drake)."""
+    from evaluation import compare, push
+
+    for engine in ENGINES_COMPARED:
+        rc = compare.main(["--engine", engine, "--controllers", s.controllers, "--speeds", SPEEDS, "--runs", str(s.runs),
+                           "--duration", str(s.duration_s), "--condition", "nominal", "--save-records",
+                           "--jobs", str(s.jobs), "--out", str(work / f"compare-{engine}")])
+        if rc:
+            raise SystemExit(rc)
+    from evaluation import robustness
+
+    rc = robustness.main(["--controllers", s.controllers, "--speed", str(TRACE_SPEED), "--runs", "1", "--duration",
+                          str(s.duration_s), *sum((["--vary", v] for v in CONTACT_PROBES), []), "--jobs", str(s.jobs),
+                          "--out", str(work / "contact-mujoco")])
+    if rc:
+        raise SystemExit(rc)
+    for engine in ENGINES_COMPARED:
+        rc = push.main(["--engine", engine, "--controllers", s.controllers, "--speed", "0.1", "--durations", "0.1",
+                        "--directions", "8", "--max-force", str(s.push_max_force_n), "--jobs", str(s.jobs),
+                        "--out", str(work / f"push-{engine}")])
+        if rc:
+            raise SystemExit(rc)
+
+
+def gait_diagnostics(path: Path, warmup_s: float, model: mujoco.MjModel | None = None, every: int = 5) -> dict:
+    """Contacts, slip and timing of one saved episode record, after the warm-up (every ``every``-th step).
+
+    ``flight_frac``: fraction of the time with no foot on the floor; ``peak_force_bw``: 99th
+    percentile of the summed contact force over the weight; ``slip_mps``: mean horizontal speed of
+    the foot points while they touch; ``touchdowns_hz``: foot touchdowns per second (both feet);
+    ``stance_s``: mean duration of a foot's contact."""
+    from sim.robot import RobotIndex, load_model
+
+    model = model or load_model()
+    idx = RobotIndex.of(model)
+    data = mujoco.MjData(model)
+    with np.load(path) as f:
+        t, qpos, touch, mass = f["t"], f["qpos"], f["foot_touch_n"], float(f["meta_total_mass_kg"])
+        fell = bool(f["meta_fell"])
+    rows = np.flatnonzero(t >= warmup_s - 1e-9)[::every]
+    out = {"fell": fell, "fall_time_s": float(t[-1]) if fell else None}
+    if len(rows) < 3:
+        return {**out, "flight_frac": math.nan, "peak_force_bw": math.nan, "slip_mps": math.nan,
+                "touchdowns_hz": math.nan, "stance_s": math.nan}
+    p_feet = np.empty((len(rows), 4, 3))
+    for k, i in enumerate(rows):
+        data.qpos[:] = qpos[i]
+        mujoco.mj_kinematics(model, data)
+        p_feet[k] = data.site_xpos[idx.foot_sites]
+    dt = t[rows[1]] - t[rows[0]]
+    v_feet = np.linalg.norm(np.gradient(p_feet[:, :, :2], dt, axis=0), axis=-1)  # (k, 4) horizontal speed
+    on = touch[rows] > CONTACT_N  # (k, 4)
+    feet = np.stack([on[:, 0] | on[:, 1], on[:, 2] | on[:, 3]], axis=1)  # (k, 2) right, left
+    touchdowns = int((np.diff(feet.astype(int), axis=0) == 1).sum())
+    span = t[rows[-1]] - t[rows[0]]
+    stances = [n * dt for side in range(2) for n in _run_lengths(feet[:, side])]
+    return {**out,
+            "flight_frac": float((~feet.any(axis=1)).mean()),
+            "peak_force_bw": float(np.percentile(touch[rows].sum(axis=1), 99) / (mass * 9.81)),
+            "slip_mps": float(v_feet[on].mean()) if on.any() else math.nan,
+            "touchdowns_hz": float(touchdowns / span) if span > 0 else math.nan,
+            "stance_s": float(np.mean(stances)) if stances else math.nan}
+
+
+def _run_lengths(mask: np.ndarray) -> list[int]:
+    """Lengths of the runs of True in a 1-D boolean array, leaving out a run cut by either end."""
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(int), 0]))
+    starts, ends = edges[::2], edges[1::2]
+    return [int(e - s) for s, e in zip(starts, ends) if s > 0 and e < len(mask)]
+
+
+def load_groups(folder: Path) -> dict[tuple[str, float], dict]:
+    path = folder / "summary.json"
+    if not path.exists():
+        return {}
+    return {(g["controller"], round(g["speed_cmd_mps"], 6)): g for g in json.loads(path.read_text())["groups"]}
+
+
+def load_thresholds(folder: Path) -> dict[str, dict[float, float]]:
+    path = folder / "push.json"
+    if not path.exists():
+        return {}
+    out: dict[str, dict[float, float]] = {}
+    for r in json.loads(path.read_text())["thresholds"]:
+        both = all(r.get(f"threshold_{m}_n") is not None for m in ("liftoff_left", "liftoff_right"))
+        if r["source"] == "grid" and both and r["duration_s"] == 0.1:  # a direction with both lift-off moments run
+            out.setdefault(r["controller"], {})[float(r["direction_deg"])] = r["threshold_n"]
+    return out
+
+
+def verdict(name: str, groups: dict[str, dict], speeds: list[float]) -> tuple[bool | None, list[str]]:
+    """(transfers, reasons): None while either engine lacks a speed's runs."""
+    reasons = []
+    for v in speeds:
+        mj, dk = groups["mujoco"].get((name, v)), groups["drake"].get((name, v))
+        if mj is None or dk is None:
+            return None, [f"no {'MuJoCo' if mj is None else 'Drake'} runs at {v:g} m/s yet"]
+        if dk["falls"] or dk["failures"]:
+            reasons.append(f"{dk['falls']}/{dk['runs']} Drake runs fell at {v:g} m/s")
+            continue
+        for key, tol, what in (("speed_mean_mps_mean", SPEED_TOLERANCE, "speed"), ("power_mean_w_mean", POWER_TOLERANCE, "power")):
+            a, b = mj.get(key), dk.get(key)
+            if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)) or a == 0:
+                reasons.append(f"no {what} at {v:g} m/s")
+            elif abs(b - a) / abs(a) > tol:
+                reasons.append(f"{what} at {v:g} m/s {100 * (b - a) / a:+.0f} % (bar ±{100 * tol:.0f} %)")
+    return not reasons, reasons
+
+
+def standing_check(duration_s: float = 2.0) -> dict[str, dict]:
+    """Per engine, the ``stand`` controller after ``duration_s``: the base height (mean of the last
+    second) and the foot contact forces' sum over the weight (mean of the last 0.5 s)."""
+    from controllers.basic import StandController
+    from sim.harness import EpisodeConfig, run_episode
+
+    out = {}
+    for engine in ENGINES_COMPARED:
+        r = run_episode(StandController(), EpisodeConfig(duration_s=duration_s, engine=engine))
+        out[engine] = {"fell": r.fell, "base_height_m": float(r.record.base_pos[-1000:, 2].mean()),
+                       "contact_over_weight": float(r.record.foot_touch_n[-500:].sum(axis=1).mean() / (r.total_mass_kg * 9.81))}
+    return out
+
+
+def _fmt(v, f="{:.3f}") -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f.format(v)
+
+
+def trace_figure(records: dict[str, Path], label: str, path: Path) -> Path:
+    """Base height, forward speed and foot contact force over the first 8 s, one line per engine."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(4, 1, figsize=(8, 7.5), sharex=True)
+    for engine, rec in records.items():
+        with np.load(rec) as f:
+            t, qpos, qvel, touch = f["t"], f["qpos"], f["qvel"], f["foot_touch_n"]
+        keep = t <= 8.0
+        style = "-" if engine == "mujoco" else "--"
+        axes[0].plot(t[keep], qpos[keep, 2], style, label=engine)
+        window = 200
+        axes[1].plot(t[keep], np.convolve(qvel[:, 0], np.ones(window) / window, mode="same")[keep], style, label=engine)
+        axes[2].plot(t[keep], touch[keep, 0] + touch[keep, 1], style, lw=0.7, label=f"{engine} right foot")
+        axes[3].plot(t[keep], touch[keep, 2] + touch[keep, 3], style, lw=0.7, label=f"{engine} left foot")
+    for ax, ylabel in zip(axes, ("base height [m]", "forward speed,\n0.2 s mean [m/s]", "right foot\nforce [N]", "left foot\nforce [N]")):
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title(f"{label} at {TRACE_SPEED:g} m/s, run 0: MuJoCo (solid) and Drake (dashed)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def write_report(work: Path, out: Path, s: Settings, command: str) -> str:
+    from sim.drake_engine import engine_identity
+
+    names = [c.strip() for c in s.controllers.split(",") if c.strip()]
+    speeds = [float(v) for v in SPEEDS.split(",")]
+    groups = {e: load_groups(work / f"compare-{e}") for e in ENGINES_COMPARED}
+    pushes = {e: load_thresholds(work / f"push-{e}") for e in ENGINES_COMPARED}
+    ident = engine_identity()
+    figures = out.parent / out.stem
+    figures.mkdir(parents=True, exist_ok=True)
+    lines = ["# Sim-to-sim: every controller in MuJoCo and in Drake", "",
+             f"Made by `{command}`. MuJoCo {mujoco.__version__} (`sim/harness.py`) and Drake {ident['version']} "
+             "(`sim/drake_engine.py`): the same MJCF, the same leg PD law and ±10.5 Nm clamp evaluated at 1 kHz, "
+             "the same observations, commands, pushes, fall criteria, records and metric code. Drake's contact: "
+             + ", ".join(f"{k} {v}" for k, v in ident["contact"].items()) + ". What Drake does not model: "
+             "MuJoCo's joint friction loss (0.01 Nm per joint), torsional / rolling friction, MuJoCo's soft-contact "
+             "law (Drake: compliant point contact, Hunt-Crossley dissipation, its convex 'lagged' solver).", "",
+             "Standing (controller `stand`, 2 s): " + "; ".join(
+                 f"{e}: base height {v['base_height_m']:.4f} m, foot contact forces {v['contact_over_weight']:.3f} x weight"
+                 + (" (fell)" if v["fell"] else "") for e, v in standing_check().items()) + ".", "",
+             f"Nominal condition, {s.runs} runs x {s.duration_s:g} s per controller, speed and engine (metrics after "
+             "a 2 s warm-up); means over the runs that did not fall. Transfers: in Drake no fall, speed within "
+             f"{100 * SPEED_TOLERANCE:.0f} % and power within {100 * POWER_TOLERANCE:.0f} % of MuJoCo's at every speed.", "",
+             "| controller | v_cmd [m/s] | falls MuJoCo / Drake | speed [m/s] MuJoCo / Drake | power [W] MuJoCo / Drake | CoT MuJoCo / Drake |",
+             "|---|---|---|---|---|---|"]
+    for name in names:
+        for v in speeds:
+            mj, dk = groups["mujoco"].get((name, v)), groups["drake"].get((name, v))
+            cell = lambda g, key, f="{:.3f}": "-" if g is None else _fmt(g.get(key), f)
+            falls = lambda g: "-" if g is None else f"{g['falls']}/{g['runs']}"
+            lines.append(f"| `{name}` | {v:.2f} | {falls(mj)} / {falls(dk)} | {cell(mj, 'speed_mean_mps_mean')} / "
+                         f"{cell(dk, 'speed_mean_mps_mean')} | {cell(mj, 'power_mean_w_mean', '{:.2f}')} / "
+                         f"{cell(dk, 'power_mean_w_mean', '{:.2f}')} | {cell(mj, 'cost_of_transport_mean', '{:.2f}')} / "
+                         f"{cell(dk, 'cost_of_transport_mean', '{:.2f}')} |")
+    directions = [float(a) for a in range(0, 360, 45)]
+    lines += ["", f"## Push thresholds", "",
+              "Largest 0.1 s push survived (N, bisection to 1 N up to "
+              f"{s.push_max_force_n:g} N), the smaller of the two lift-off moments, walking at 0.1 m/s; "
+              "0° = forward, counter-clockwise.", "",
+              "| controller | engine | " + " | ".join(f"{a:g}°" for a in directions) + " | weakest |",
+              "|---|---|" + "---|" * (len(directions) + 1)]
+    for name in names:
+        for e in ENGINES_COMPARED:
+            th = pushes[e].get(name)
+            if not th:
+                lines.append(f"| `{name}` | {e} | " + " | ".join("-" for _ in directions) + " | not run yet |")
+                continue
+            weakest = min(th.items(), key=lambda kv: (kv[1], kv[0]))
+            lines.append(f"| `{name}` | {e} | " + " | ".join(_fmt(th.get(a), "{:g}") for a in directions)
+                         + f" | {weakest[1]:g} N at {weakest[0]:g}° |")
+    probe = work / "contact-mujoco" / "summary.json"
+    rows = json.loads(probe.read_text())["rows"] if probe.exists() else []
+    stiff = {r["controller"]: r["speed_mean_mps"] for r in rows if r["condition"] == f"{CONTACT_PROBES[0]}"}
+    if rows:
+        lines += ["", f"## MuJoCo's contact, changed", "",
+                  f"One {s.duration_s:g} s run per controller at {TRACE_SPEED:g} m/s in MuJoCo with a stiffer contact "
+                  "(solref time constant 0.01 s, the model's 0.02) and with friction 2 (the model's 1): does the gait "
+                  "depend on MuJoCo's soft contact and its creep?", "",
+                  "| controller | MuJoCo contact | falls | speed [m/s] | power [W] |", "|---|---|---|---|---|"]
+        for r in rows:
+            lines.append(f"| `{r['controller']}` | {r['condition']} | {r['falls']}/{r['runs']} | "
+                         f"{_fmt(r['speed_mean_mps'])} | {_fmt(r['power_mean_w'], '{:.2f}')} |")
+    lines += ["", "## Does it transfer?", ""]
+    diag_rows = []
+    for name in names:
+        transfers, reasons = verdict(name, groups, speeds)
+        kind = "learned policy" if name in LEARNED else "model-based controller"
+        state = {True: "**transfers**", False: "**does not transfer**", None: "not decided yet"}[transfers]
+        text = f"- `{name}` ({kind}): {state}" + (f": {'; '.join(reasons)}" if reasons else "")
+        recs = {e: work / f"compare-{e}" / "records" / f"{name}_v{TRACE_SPEED:.3f}_run0.npz" for e in ENGINES_COMPARED}
+        if all(p.exists() for p in recs.values()):
+            diag = {e: gait_diagnostics(p, 2.0) for e, p in recs.items()}
+            for e in ENGINES_COMPARED:
+                diag_rows.append((name, e, diag[e]))
+            text += ". " + what_differs(diag)
+            mj, dk = groups["mujoco"].get((name, TRACE_SPEED)), groups["drake"].get((name, TRACE_SPEED))
+            if stiff.get(name) is not None and mj and dk:
+                text += (f" At {TRACE_SPEED:g} m/s MuJoCo walks it at {_fmt(mj['speed_mean_mps_mean'])} m/s, Drake at "
+                         f"{_fmt(dk['speed_mean_mps_mean'])}, MuJoCo with the stiffer contact ({CONTACT_PROBES[0]}) at "
+                         f"{_fmt(stiff[name])}.")
+            text += f" Trace: [{name}]({figures.name}/trace_{name}.png)."
+            trace_figure(recs, name, figures / f"trace_{name}.png")
+        lines.append(text)
+    lines += ["", f"## Gait diagnostics (run 0 at {TRACE_SPEED:g} m/s, after the warm-up)", "",
+              "flight: fraction of the time with no foot on the floor; peak force: 99th percentile of the summed foot "
+              "contact force / weight; slip: mean horizontal speed of the foot points while they touch (> 1 N); "
+              "touchdowns: foot touchdowns per second; stance: mean duration of one foot's contact.", "",
+              "| controller | engine | fell | flight | peak force [body weights] | slip [m/s] | touchdowns [1/s] | stance [s] |",
+              "|---|---|---|---|---|---|---|---|"]
+    for name, e, d in diag_rows:
+        fell = f"at {d['fall_time_s']:.1f} s" if d["fell"] else "no"
+        lines.append(f"| `{name}` | {e} | {fell} | {_fmt(d['flight_frac'], '{:.2f}')} | {_fmt(d['peak_force_bw'], '{:.2f}')} | "
+                     f"{_fmt(d['slip_mps'], '{:.3f}')} | {_fmt(d['touchdowns_hz'], '{:.2f}')} | {_fmt(d['stance_s'], '{:.3f}')} |")
+    text = "\n".join(lines) + "\n"
+    out.write_text(text)
+    return text
+
+
+def what_differs(diag: dict[str, dict]) -> str:
+    """One sentence on the largest differences of Drake's gait from MuJoCo's: contacts, slip, timing."""
+    mj, dk = diag["mujoco"], diag["drake"]
+    parts = []
+    if dk["fell"]:
+        parts.append(f"in Drake run 0 fell at {dk['fall_time_s']:.1f} s")
+
+    def change(key):
+        a, b = mj[key], dk[key]
+        return None if not (math.isfinite(a) and math.isfinite(b)) or a == 0 else (b - a) / abs(a)
+
+    for key, what, unit in (("flight_frac", "time with no foot down", ""), ("peak_force_bw", "peak contact force", " BW"),
+                            ("slip_mps", "foot slip while in contact", " m/s"), ("touchdowns_hz", "touchdowns per second", "/s"),
+                            ("stance_s", "stance duration", " s")):
+        c = change(key)
+        if key == "flight_frac" and abs(dk[key] - mj[key]) > 0.02:
+            parts.append(f"{what} {mj[key]:.2f} -> {dk[key]:.2f} (contacts)")
+        elif key != "flight_frac" and c is not None and abs(c) > 0.2:
+            tag = {"peak_force_bw": "contacts", "slip_mps": "slip"}.get(key, "timing")
+            parts.append(f"{what} {mj[key]:.3g} -> {dk[key]:.3g}{unit} ({100 * c:+.0f} %, {tag})")
+    return ("MuJoCo -> Drake: " + "; ".join(parts) + ".") if parts else "Contacts, slip and timing within 20 % of MuJoCo's."
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m evaluation.sim_to_sim", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--work", default="results/sim_to_sim", help="folder of the runs (resumable)")
+    p.add_argument("--out", default="docs/sim_to_sim.md", help="the report (figures in a folder of its name)")
+    p.add_argument("--controllers", default=Settings.controllers, help="comma-separated controller names")
+    p.add_argument("--runs", type=int, default=Settings.runs, help="nominal runs per controller, speed and engine")
+    p.add_argument("--duration", type=float, default=Settings.duration_s, help="episode length [s]")
+    p.add_argument("--push-max-force", type=float, default=Settings.push_max_force_n, help="push bisection upper end [N]")
+    p.add_argument("--jobs", type=int, default=Settings.jobs, help="worker processes of each part")
+    p.add_argument("--report-only", action="store_true", help="write the report from what --work holds, run nothing")
+    args = p.parse_args(argv)
+    if args.runs < 1 or args.jobs < 1 or not args.duration > 2.0 or not args.push_max_force > 1.0:
+        print("error: --runs and --jobs must be >= 1, --duration > 2 s (the warm-up), --push-max-force > 1 N", file=sys.stderr)
+        return 2
+    settings = Settings(args.controllers, args.runs, args.duration, args.push_max_force, args.jobs)
+    work, out = Path(args.work), Path(args.out)
+    work.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not args.report_only:
+        run_parts(work, settings)
+    command = "python -m evaluation.sim_to_sim " + " ".join(a for a in (argv if argv is not None else sys.argv[1:])
+                                                            if a != "--report-only")
+    print(write_report(work, out, settings, command.strip()))
+    print(f"written: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
