@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
+from functools import cached_property
 
 import mujoco
 import numpy as np
@@ -104,9 +105,10 @@ class PhysicsVariation:
             raise ValueError(f"physics variation integrator must be one of {sorted(INTEGRATORS)}, got {self.integrator!r}")
         self.terrain  # validates the terrain fields
 
-    @property
+    @cached_property
     def terrain(self) -> Terrain:
-        """The floor's shape (compiled into the model: :func:`sim.robot.load_model`)."""
+        """The floor's shape (compiled into the model: :func:`sim.robot.load_model`); one instance
+        per variation, so that its rough field's normalization is computed once."""
         return Terrain(slope_deg=self.slope_deg, side_slope_deg=self.side_slope_deg, roughness_m=self.roughness_m,
                        roughness_wavelength_m=self.roughness_wavelength_m, step_m=self.step_m,
                        step_distance_m=self.step_distance_m, seed=int(self.terrain_seed))
