@@ -25,6 +25,8 @@ BUILTINS: dict[str, str] = {
     "zero": "controllers.basic:ZeroTorqueController",
     "mpc": "controllers.mpc.controller:MpcController",
     "centroidal_mpc": "controllers.mpc.centroidal:CentroidalMpcController",
+    "mpc_oracle": "controllers.mpc.variants:mpc_oracle",
+    "centroidal_mpc_oracle": "controllers.mpc.variants:centroidal_mpc_oracle",
     "mpc_pd": "controllers.eco_policy.training.imitation:PdTeacher",
     "wbc_balance": "controllers.wbc.balance:WbcBalanceController",
     "policy": "controllers.eco_policy.policy:PolicyController",

@@ -47,34 +47,56 @@ from evaluation.trials import (
     CONDITIONS, TrialSpec, VariedCondition, clean_floats, controller_fingerprint, default_jobs, load_trials,
     run_trials, write_json_atomic, write_text_atomic,
 )
+from sim.actuator import BEAR_KOALA, COPPER_LOSS_BAND
 from sim.harness import ENGINES
+from sim.metrics import ELECTRICAL_METRICS, band_metric
+
+BAND_METRICS = tuple(band_metric(m, level) for m in ELECTRICAL_METRICS for level in COPPER_LOSS_BAND)
+"""The electrical metrics at the ends of the winding-resistance band (``electrical_power_low_w``, ...)."""
 
 SUMMARY_FIELDS = (
     "controller", "speed_cmd_mps", "run", "seed", "fell", "duration_s", "speed_mean_mps", "speed_error_mps",
     "power_mean_w", "positive_power_w", "electrical_power_w", "electrical_regen_power_w", "energy_j", "body_height_mean_m", "body_height_std_m", "cost_of_transport",
-    "lateral_speed_mean_mps", "yaw_rate_mean_radps", "fall_reason", "failed", "error", "condition", "controller_spec",
+    *BAND_METRICS, "lateral_speed_mean_mps", "yaw_rate_mean_radps", "fall_reason", "failed", "error", "condition", "controller_spec",
     "engine",
 )
 TABLE_METRICS = (
     ("speed_mean_mps", "speed [m/s]"), ("lateral_speed_mean_mps", "vy [m/s]"), ("yaw_rate_mean_radps", "yaw rate [rad/s]"),
     ("power_mean_w", "power [W]"), ("positive_power_w", "P+ [W]"), ("electrical_power_w", "P_el [W]"),
+    (band_metric("electrical_power_w", "low"), "P_el low c [W]"), (band_metric("electrical_power_w", "high"), "P_el high c [W]"),
     ("electrical_regen_power_w", "P_el,regen [W]"), ("energy_j", "energy [J]"),
     ("body_height_mean_m", "height [m]"), ("cost_of_transport", "CoT"),
 )
 STAT_METRICS = (
     "speed_mean_mps", "speed_error_mps", "lateral_speed_mean_mps", "yaw_rate_mean_radps", "power_mean_w",
-    "positive_power_w", "electrical_power_w", "electrical_regen_power_w", "energy_j",
+    "positive_power_w", "electrical_power_w", "electrical_regen_power_w", *BAND_METRICS, "energy_j",
     "body_height_mean_m", "body_height_std_m", "cost_of_transport",
 )
 """Every metric of a run; each gets ``<metric>_mean``, ``_std``, ``_ci95`` and ``_n`` per controller and speed."""
-ENERGY_MODELS = (
+
+
+def _coefficient(level: str) -> str:
+    """``c = R / k_t^2`` of a level of the band ("central": :data:`BEAR_KOALA`), for labels."""
+    return f"c = {(COPPER_LOSS_BAND.get(level) or BEAR_KOALA).copper_loss_w_per_nm2:.2f} W/(N m)^2"
+
+
+CENTRAL_ENERGY_MODELS = (
     ("power_mean_w", "mechanical sum |tau qd| (paper)"),
     ("positive_power_w", "positive mechanical sum max(tau qd, 0)"),
     ("electrical_power_w", "electrical, no regeneration"),
     ("electrical_regen_power_w", "electrical, full regeneration"),
 )
-"""The power metrics of :mod:`sim.metrics` (one per energy model) and their labels, in the
-ratio table's order."""
+"""One power metric per energy model, the electrical ones at the central coefficient (the figure's panels)."""
+ENERGY_MODELS = (
+    *CENTRAL_ENERGY_MODELS[:3],
+    *((band_metric("electrical_power_w", level), f"electrical, no regeneration, {level} {_coefficient(level)}")
+      for level in COPPER_LOSS_BAND),
+    CENTRAL_ENERGY_MODELS[3],
+    *((band_metric("electrical_regen_power_w", level), f"electrical, full regeneration, {level} {_coefficient(level)}")
+      for level in COPPER_LOSS_BAND),
+)
+"""The power metrics of :mod:`sim.metrics` and their labels, in the ratio table's order: every
+energy model, the electrical ones at the central coefficient and at both ends of the band."""
 PAIRWISE_METRICS = (("power_mean_w", "power [W]"), ("electrical_power_w", "P_el [W]"), ("speed_mean_mps", "speed [m/s]"))
 ALPHA = 0.05
 """Significance level of the pairwise tests."""
@@ -121,11 +143,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--warmup", type=float, default=2.0, help="seconds excluded from the metrics")
     p.add_argument("--seed", type=int, default=0, help="seed of run 0 (run r uses seed + r)")
     p.add_argument("--condition", choices=CONDITIONS, default="varied",
-                   help=f"what differs between repeated runs: varied = the initial joint noise and "
-                        f"{VariedCondition().describe()}; nominal = only the initial joint noise (+-0.02 rad)")
+                   help=f"what differs between repeated runs: varied = the initial state and "
+                        f"{VariedCondition().describe()}; nominal = only the initial state ({initial_state_text()})")
     p.add_argument("--engine", choices=ENGINES, default="mujoco",
                    help="physics engine: mujoco, or drake (the same robot, actuator law, sensors and metrics in "
                         "Drake's MultibodyPlant: sim/drake_engine.py)")
+    p.add_argument("--vary", action="append", default=[], metavar="NAME=VALUE",
+                   help="a physics variation or sensor fault for every trial (repeatable; sim/physics.py, e.g. "
+                        "imu_pitch_bias_rad=0.05; evaluation.robustness sweeps several values)")
     p.add_argument("--reference", default="eco", help="label whose power the others are divided by in the ratio table")
     p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
     p.add_argument("--out", default=None, help="output folder (default: results/compare-<timestamp>)")
@@ -136,6 +161,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
     args.controller_names, args.fingerprints = parse_controllers(args.controllers)
     check_engine(args.engine)
+    args.physics = parse_physics(args.vary, args.engine)
     args.speed_list = _float_list(args.speeds, "speeds")
     if any(abs(v) > 1.0 for v in args.speed_list):
         raise UsageError(f"--speeds {args.speeds}: BRUCE walks at |v| <= 1.0 m/s; give speeds in m/s")
@@ -156,6 +182,27 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     check_out_dir(Path(args.out))
     return args
+
+
+def parse_physics(vary: list[str], engine: str) -> dict:
+    """``--vary NAME=VALUE`` options -> the non-nominal fields of one PhysicsVariation (one-line errors)."""
+    from sim.physics import PhysicsVariation, parse_variation
+
+    changes = {}
+    try:
+        for text in vary:
+            name, values = parse_variation(text)
+            if len(values) != 1:
+                raise ValueError(f"--vary {text}: give one value (evaluation.robustness sweeps several)")
+            changes[name] = values[0]
+        variation = PhysicsVariation(**changes)
+        if engine == "drake":
+            from sim.drake_engine import check_supported
+
+            check_supported(variation)
+    except (ValueError, TypeError) as exc:
+        raise UsageError(str(exc))
+    return variation.changes()
 
 
 def check_engine(engine: str) -> None:
@@ -392,12 +439,19 @@ def format_pairwise(rows: list[dict]) -> str:
 def condition_text(args, records: list[dict]) -> str:
     if args.condition == "varied":
         counts = sorted({len(r.get("pushes") or ()) for r in records}) or [0]
-        return (f"Condition `varied`: runs differ in the ±{TrialSpec.init_joint_noise_rad} rad uniform noise on the "
-                f"initial leg joint angles and in {VariedCondition().describe()}; run r uses seed {args.seed} + r. "
+        return (f"Condition `varied`: runs differ in their initial state ({initial_state_text()}) and in "
+                f"{VariedCondition().describe()}; run r uses seed {args.seed} + r. "
                 f"Pushes per run here: {counts[0]}" + (f" to {counts[-1]}" if counts[-1] != counts[0] else "")
                 + " (each run's in summary.json).")
-    return (f"Condition `nominal`: runs differ only in the ±{TrialSpec.init_joint_noise_rad} rad uniform noise on "
-            f"the initial leg joint angles (seed {args.seed} + r); no pushes.")
+    return (f"Condition `nominal`: runs differ only in their initial state ({initial_state_text()}; seed "
+            f"{args.seed} + r); no pushes.")
+
+
+def initial_state_text() -> str:
+    """What differs between the initial states of repeated runs (``TrialSpec``'s defaults)."""
+    return (f"uniform ±{TrialSpec.init_joint_noise_rad} rad on the leg joint angles, ±{TrialSpec.init_base_velocity_mps} m/s "
+            f"on the horizontal base velocity, a hold of the nominal pose of 0-{TrialSpec.init_hold_max_s} s before the "
+            "controller starts")
 
 
 def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> None:
@@ -426,7 +480,11 @@ def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> N
         "over the runs that did not fall or fail (std and every metric in stats.csv and summary.json).", "",
         condition_text(args, records), "",
         engine_text(getattr(args, "engine", "mujoco")), "",
+        state_text(records), "",
     ]
+    physics = getattr(args, "physics", {})
+    if physics:
+        report += ["Physics and sensors changed in every trial: " + ", ".join(f"{k}={v}" for k, v in physics.items()) + ".", ""]
     checkpoints = getattr(args, "checkpoint_notes", [])
     report += checkpoints + ([""] if checkpoints else [])
     report += ["```", format_table(groups), "```", ""]
@@ -446,16 +504,37 @@ def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> N
     write_text_atomic(out / "report.md", "\n".join(report))
 
 
+def state_text(records: list[dict]) -> str:
+    """The report's line on what each controller knows of its state: the simulator's truth
+    (``uses_privileged_state``), or its own estimate, with the estimator's mean errors."""
+    parts = []
+    for name in sorted({r["controller"] for r in records}):
+        diags = [r.get("diagnostics") or {} for r in records if r["controller"] == name and not r.get("failed")]
+        if any(d.get("uses_privileged_state") for d in diags):
+            parts.append(f"`{name}` reads the simulator's true base state and contacts (privileged)")
+        elif any("estimate_velocity_xy_rms_mps" in d for d in diags):
+            mean = lambda key: float(np.mean([d[key] for d in diags if key in d]))
+            parts.append(f"`{name}` estimates them from proprioception (error against the truth, mean RMS over the runs: "
+                         f"horizontal velocity {mean('estimate_velocity_xy_rms_mps'):.3f} m/s, height "
+                         f"{1000 * mean('estimate_height_rms_m'):.1f} mm)")
+        else:
+            parts.append(f"`{name}` sees proprioception only")
+    return "State: " + "; ".join(parts) + "."
+
+
 def energy_models_text() -> str:
     """The report's paragraph on the energy models and the actuator constants they use."""
-    from sim.actuator import BEAR_KOALA
-
+    band = ", ".join(f"{level} R = {a.winding_resistance_ohm:g} ohm ({_coefficient(level)})" for level, a in COPPER_LOSS_BAND.items())
     return ("All from the same logged leg torques and joint velocities at 1 kHz (`sim/metrics.py`): "
             "power = sum_j |tau_j qd_j| (the paper's; negative work counted positive); "
             "P+ = sum_j max(tau_j qd_j, 0) (negative work free); "
-            "P_el = sum_j max(tau_j qd_j + R / k_t^2 tau_j^2, 0) (electrical, with copper losses, no joint gives "
-            "energy back); P_el,regen = sum_j (tau_j qd_j + R / k_t^2 tau_j^2) (every joint's negative electrical "
-            f"power returned without loss). Actuator ({BEAR_KOALA.source}): {BEAR_KOALA.describe()}.")
+            "P_el = sum_m max(tau_m qd_m + R / k_t^2 tau_m^2, 0) over the 10 leg motors m, whose torques tau_m = T^T tau "
+            "and speeds qd_m = T^-1 qd come from the joints' through BRUCE's transmission (hip roll and pitch "
+            "by a differential of two motors, knee and ankle by a linkage; `sim/actuator.py`) (electrical, with "
+            "copper losses, no motor gives energy back); P_el,regen = sum_m (tau_m qd_m + R / k_t^2 tau_m^2) (every "
+            f"motor's negative electrical power returned without loss). Actuator ({BEAR_KOALA.source}): "
+            f"{BEAR_KOALA.describe()}. The winding resistance is not public: the electrical models are also given "
+            f"at the ends of a band, {band} (P_el low c / high c, and one ratio row each).")
 
 
 def _csv(rows: list[dict], fields) -> str:
@@ -542,7 +621,7 @@ def write_figures(out: Path, records: list[dict], args) -> list[Path]:
                     traces[(label, speed)] = out / folder / name
     groups, order = aggregate(records), args.controller_labels
     paths = [speed_tracking(groups, out / "speed_tracking.png", order), power_bars(groups, out / "power.png", order),
-             energy_model_bars(groups, out / "energy_models.png", ENERGY_MODELS, order)]
+             energy_model_bars(groups, out / "energy_models.png", CENTRAL_ENERGY_MODELS, order)]
     paths += trace_figures(traces, args.warmup, out, order)
     with open(out / "report.md", "a") as fh:
         fh.write("\n## Figures\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in paths))
@@ -598,7 +677,7 @@ def main(argv: list[str] | None = None) -> int:
                                        duration_s=args.duration, warmup_s=args.warmup, vy_cmd_mps=args.vy,
                                        yaw_rate_cmd_radps=args.yaw_rate, fingerprint=args.fingerprints[ctrl],
                                        record_path=rec, pushes=pushes, condition=varied.identity() if varied else {},
-                                       engine=args.engine))
+                                       physics=dict(args.physics), engine=args.engine))
     stored = load_trials(out / "trials")
     todo = [s for s in specs if s.key not in stored]
     if len(todo) < len(specs):

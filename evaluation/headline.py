@@ -28,7 +28,8 @@ from controllers import registry
 from controllers.eco_policy.store import checkpoints_for, repo_relative
 from evaluation import compare, push
 from evaluation.trials import default_jobs, model_digest, write_text_atomic
-from sim.actuator import BEAR_KOALA
+from sim.actuator import BEAR_KOALA, COPPER_LOSS_BAND
+from sim.metrics import ELECTRICAL_METRICS, band_metric
 from sim.robot import MODEL_FILE
 
 MARK_START = "<!-- results:start -->"
@@ -164,6 +165,22 @@ def _num(value, fmt: str) -> str:
 HEADLINE_COLUMNS = (("speed_mean_mps", "speed [m/s]", ".3f"), ("power_mean_w", "Σ\\|τ·q̇\\| [W]", ".3g"),
                     ("positive_power_w", "Σ max(τ·q̇, 0) [W]", ".3g"), ("electrical_power_w", "electrical [W]", ".3g"),
                     ("electrical_regen_power_w", "electrical, regen. [W]", ".3g"), ("cost_of_transport", "CoT", ".2f"))
+"""The headline table's columns; an electrical one shows its value at the central coefficient and,
+in brackets, at the ends of the band (:func:`band_cell`)."""
+BAND_NOTE = (f"electrical power at the central copper-loss coefficient R / k_t² = {BEAR_KOALA.copper_loss_w_per_nm2:.2f} "
+             "W/(N m)², in brackets at the ends of its band, "
+             + "-".join(f"{a.copper_loss_w_per_nm2:.2f}" for a in COPPER_LOSS_BAND.values())
+             + " (the winding resistance is not public)")
+
+
+def band_cell(values: dict, metric: str, fmt: str, suffix: str = "_mean") -> str:
+    """A table cell of ``metric`` from ``values`` (keyed ``<metric><suffix>``): for an electrical
+    metric "central (low-high)", the band's ends from :func:`sim.metrics.band_metric`."""
+    cell = _num(values.get(f"{metric}{suffix}"), fmt)
+    if metric not in ELECTRICAL_METRICS:
+        return cell
+    ends = [_num(values.get(f"{band_metric(metric, level)}{suffix}"), fmt) for level in COPPER_LOSS_BAND]
+    return cell if all(e == "-" for e in ends) else f"{cell} ({'-'.join(ends)})"
 
 
 def headline_table(groups: dict[str, list[dict]], labels: list[str]) -> str:
@@ -176,13 +193,22 @@ def headline_table(groups: dict[str, list[dict]], labels: list[str]) -> str:
             g = by["nominal", label, speed]
             falls = " / ".join(f"{by[c, label, speed]['falls']}/{by[c, label, speed]['runs']}" if (c, label, speed) in by
                                else "-" for c in CONDITIONS)
-            cells = [f"`{label}`", f"{speed:.2f}", *(_num(g.get(f"{k}_mean"), f) for k, _, f in HEADLINE_COLUMNS), falls]
+            cells = [f"`{label}`", f"{speed:.2f}", *(band_cell(g, k, f) for k, _, f in HEADLINE_COLUMNS), falls]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def ratio_table(groups: list[dict], reference: str) -> str:
-    """Markdown: one row per energy model, one column per (controller, speed): power / reference's."""
+def _ratio_cell(by: dict, metric: str, controller: str, speed: float, band_in_cells: bool) -> str:
+    """One cell of :func:`ratio_table` from ``by`` ((metric, controller, speed) -> ratio)."""
+    if not band_in_cells:
+        return _num(by.get((metric, controller, speed)), ".2f")
+    return band_cell({m: by.get((m, controller, speed)) for m, _ in compare.ENERGY_MODELS}, metric, ".2f", suffix="")
+
+
+def ratio_table(groups: list[dict], reference: str, band_in_cells: bool = False) -> str:
+    """Markdown: one row per energy model, one column per (controller, speed): power / reference's
+    (every row of ``compare.ENERGY_MODELS``; ``band_in_cells``: one row per energy model, an
+    electrical one's band in brackets, as in :func:`band_cell`)."""
     rows = compare.power_ratios(groups, reference)
     if not rows:
         return f"(no ratios: `{reference}` was not measured)"
@@ -190,9 +216,9 @@ def ratio_table(groups: list[dict], reference: str) -> str:
     by = {(r["metric"], r["controller"], r["speed_cmd_mps"]): r["power_ratio"] for r in rows}
     lines = ["| power / `" + reference + "` | " + " | ".join(f"`{c}` {v:.2f}" for c, v in columns) + " |",
              "|" + "---|" * (len(columns) + 1)]
-    for metric, label in compare.ENERGY_MODELS:
+    for metric, label in (compare.CENTRAL_ENERGY_MODELS if band_in_cells else compare.ENERGY_MODELS):
         if any(k[0] == metric for k in by):
-            lines.append(f"| {_md(label)} | " + " | ".join(_num(by.get((metric, c, v)), ".2f") for c, v in columns) + " |")
+            lines.append(f"| {_md(label)} | " + " | ".join(_ratio_cell(by, metric, c, v, band_in_cells) for c, v in columns) + " |")
     return "\n".join(lines)
 
 
@@ -285,7 +311,7 @@ def readme_block(stamp: str, table: str, ratios: str, pushes: str, s: HeadlineSe
     return "\n".join([
         stamp, "",
         f"Nominal condition, {s.runs} runs x {s.duration_s:g} s per controller and speed, means (confidence "
-        "intervals, the varied condition, every push direction and the figures on the page):", "", table, "",
+        f"intervals, the varied condition, every push direction and the figures on the page; {BAND_NOTE}):", "", table, "",
         f"Power relative to `{s.reference}` under each energy model (nominal):", "", ratios, *(["", best] if best else []),
         "", pushes,
     ])
@@ -370,7 +396,7 @@ def main(argv: list[str] | None = None) -> int:
     date = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     stamp = (f"Made by `python -m evaluation.headline` on {date} from {git_stamp()} in {took['total'] / 60:.1f} min "
              f"({_workers(args.jobs)})")
-    tables = (headline_table(groups, labels), ratio_table(groups["nominal"], s.reference),
+    tables = (headline_table(groups, labels), ratio_table(groups["nominal"], s.reference, band_in_cells=True),
               push_line(push_summary, labels, s))
     default = registry.split_label(s.mpc_default)[0]
     best = best_variant_line(measured, default, variants, s.reference) if variants else ""

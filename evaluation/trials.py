@@ -41,6 +41,13 @@ class TrialSpec:
     yaw_rate_cmd_radps: float = 0.0
     pushes: tuple[PushSpec, ...] = ()
     init_joint_noise_rad: float = 0.02
+    init_base_velocity_mps: float = 0.02
+    """Uniform +- noise on the initial horizontal base velocity (``EpisodeConfig``): with the joint
+    noise alone, 10 nominal runs of a walker ended on the same gait (a CI of 1e-5 m/s)."""
+    init_hold_max_s: float = 0.05
+    """Up to this long a nominal-pose hold before the controller starts (``EpisodeConfig``): its
+    gait starts at another phase of the metric window in each run. Part of every trial's identity,
+    so results stored before these two existed run again."""
     controller_kwargs: dict = field(default_factory=dict)
     fingerprint: str = ""
     """:func:`controller_fingerprint` of the controller: its files (checkpoints) and the model."""
@@ -80,12 +87,12 @@ class TrialSpec:
 
 CONDITIONS = ("varied", "nominal")
 """Evaluation conditions of repeated runs: ``varied`` (:class:`VariedCondition`), ``nominal``
-(only the initial joint noise differs between runs)."""
+(only the initial state differs between runs: joint angles, base velocity, the start's hold)."""
 
 
 @dataclass(frozen=True)
 class VariedCondition:
-    """What differs between the repeated runs of a request besides the initial joint noise: a
+    """What differs between the repeated runs of a request besides the initial state: a
     random schedule of small horizontal pushes at the base, drawn from the run's seed alone,
     so every controller gets the same pushes (in its own heading frame) in run r. The first
     push comes ``first_push_s`` after the warm-up, the next ones ``interval_s`` apart; each
@@ -188,6 +195,8 @@ def episode_config(spec: TrialSpec) -> EpisodeConfig:
         command=VelocityCommand.constant(spec.speed_cmd_mps, spec.vy_cmd_mps, spec.yaw_rate_cmd_radps),
         pushes=spec.pushes,
         init_joint_noise_rad=spec.init_joint_noise_rad,
+        init_base_velocity_mps=spec.init_base_velocity_mps,
+        init_hold_max_s=spec.init_hold_max_s,
         seed=spec.seed,
         engine=spec.engine,
     )

@@ -42,7 +42,10 @@ class Controller(Protocol):
     ``command_mode`` says what ``act`` returns for the 10 leg joints: "torque" (Nm) or
     "position" (q_des, rad) which the harness turns into tau = kp (q_des - q) - kd qdot.
     ``kp`` / ``kd`` (10,) override the paper's gains for position mode (None: paper gains).
-    The harness clamps the torque at +-10.5 Nm in both modes.
+    The harness clamps the torque at +-10.5 Nm in both modes. Optional: ``state_estimate()``
+    returning what the controller believes of the base this tick (``base_pos_m``,
+    ``base_linvel_mps``, ``contact`` (4,)), or None; the harness adds its error against the
+    truth to the episode's diagnostics (``sim.harness.EstimateErrors``).
     """
 
     name: str

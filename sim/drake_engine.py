@@ -31,7 +31,7 @@ from dataclasses import dataclass, fields
 import mujoco
 import numpy as np
 
-from sim.physics import PhysicsVariation
+from sim.physics import SENSOR_FAULT_FIELDS, PhysicsVariation
 from sim.robot import FOOT_POINTS, MODEL_FILE, RobotIndex, load_model, reset_to_nominal, set_leg_actuation
 from sim.terrain import Terrain
 
@@ -96,7 +96,7 @@ def check_supported(variation: PhysicsVariation) -> None:
     """Raise ValueError, in one line, for a physics variation the Drake engine does not simulate."""
     nominal = PhysicsVariation()
     unsupported = sorted(f.name for f in fields(variation)
-                         if f.name not in SUPPORTED_VARIATIONS | TERRAIN_FIELDS
+                         if f.name not in SUPPORTED_VARIATIONS | TERRAIN_FIELDS | SENSOR_FAULT_FIELDS
                          and getattr(variation, f.name) != getattr(nominal, f.name))
     if not variation.terrain.is_flat:
         unsupported.append("terrain (the drake engine simulates the flat floor only)")
@@ -375,6 +375,11 @@ class DrakeSimulation:
             props.UpdateProperty("material", "coulomb_friction", CoulombFriction(mu, mu))
             self.scene_graph.AssignRole(sg_context, self.plant.get_source_id(), gid, props, RoleAssign.kReplace)
         self._friction_now = mu
+
+    def add_base_velocity(self, dv_world_mps: np.ndarray) -> None:
+        """Add (3,) to the base's linear velocity (world), in the plant's state too."""
+        self.data.qvel[self.index.base_linvel] += dv_world_mps
+        self._write_state()
 
     def _write_state(self) -> None:
         self.context.SetTime(self.data.time)

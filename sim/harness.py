@@ -22,9 +22,9 @@ import mujoco
 import numpy as np
 
 from sim.controller import Controller, Observation, Privileged
-from sim.physics import PAPER_NOISE_1SIGMA, PhysicsVariation, apply_variation
+from sim.physics import PAPER_NOISE_1SIGMA, PhysicsVariation, SensorFaults, apply_variation
 from sim.pushes import PushApplier, PushSpec, foot_in_contact
-from sim.robot import RobotIndex, load_model, reset_to_nominal, set_leg_actuation, stand_on
+from sim.robot import KD_LEG, KP_LEG, NOMINAL_LEG_Q, RobotIndex, load_model, reset_to_nominal, set_leg_actuation, stand_on
 from sim.rotations import cos_tilt
 from sim.terrain import Terrain
 
@@ -88,6 +88,12 @@ class EpisodeConfig:
     stop_on_fall: bool = True
     init_joint_noise_rad: float = 0.0
     """Uniform +- noise on the initial leg joint angles (varies repeated runs)."""
+    init_base_velocity_mps: float = 0.0
+    """Uniform +- noise on the initial horizontal base velocity, each axis [m/s] (varies repeated runs)."""
+    init_hold_max_s: float = 0.0
+    """Before the controller's reset, the harness holds the nominal pose with the paper's leg PD
+    gains for a uniform random time up to this [s]: the controller's gait starts at another phase
+    of the episode (and of its metric window) in each run. The record starts after the hold."""
     seed: int = 0
     physics: PhysicsVariation = field(default_factory=PhysicsVariation)
     """Changed physics of the simulated robot and world (robustness tests); nominal by default.
@@ -102,6 +108,8 @@ class EpisodeConfig:
             raise ValueError(f"duration_s must be positive, got {self.duration_s}")
         if not self.timestep_s > 0:
             raise ValueError(f"timestep_s must be positive, got {self.timestep_s}")
+        if self.init_joint_noise_rad < 0 or self.init_base_velocity_mps < 0 or self.init_hold_max_s < 0:
+            raise ValueError("init_joint_noise_rad, init_base_velocity_mps and init_hold_max_s must be >= 0")
         if self.action_delay_s < 0:
             raise ValueError(f"action_delay_s must be >= 0, got {self.action_delay_s}")
         if self.physics.timestep_s is not None and abs(self.physics.timestep_s - self.timestep_s) > 1e-15:
@@ -234,6 +242,10 @@ class Simulation:
     def configure(self, controller: Controller) -> None:
         set_leg_actuation(self.model, controller.command_mode, controller.kp, controller.kd, self.index)
 
+    def add_base_velocity(self, dv_world_mps: np.ndarray) -> None:
+        """Add (3,) to the base's linear velocity (world), as the engine's state."""
+        self.data.qvel[self.index.base_linvel] += dv_world_mps
+
     def reset(self, rng: np.random.Generator | None = None, joint_noise_rad: float = 0.0) -> None:
         """The nominal pose, with its feet put on the terrain (:func:`sim.robot.stand_on`)."""
         reset_to_nominal(self.model, self.data, self.index)
@@ -274,13 +286,18 @@ def detect_fall(data: mujoco.MjData, index: RobotIndex, criteria: FallCriteria, 
     return None
 
 
-def _observe(sim: Simulation, rng, noise: SensorNoise | None, last_cmd, command) -> Observation:
+def _observe(sim: Simulation, rng, noise: SensorNoise | None, last_cmd, command,
+             faults: SensorFaults | None = None) -> Observation:
+    """What the controller sees now: the sensors with their faults (``faults``), then their noise;
+    ``privileged`` holds the truth."""
     d, idx = sim.data, sim.index
     sens = d.sensordata
     q = d.qpos[idx.leg_qpos].copy()
     qd = d.qvel[idx.leg_dof].copy()
     quat = d.qpos[idx.base_quat].copy()
     gyro = d.qvel[idx.base_angvel].copy()
+    if faults is not None:
+        q, quat, gyro = faults.apply(q, quat, gyro)
     if noise is not None:
         q += rng.normal(0.0, noise.q_rad, q.shape) if noise.q_rad else 0.0
         qd += rng.normal(0.0, noise.qd_radps, qd.shape) if noise.qd_radps else 0.0
@@ -297,6 +314,47 @@ def _observe(sim: Simulation, rng, noise: SensorNoise | None, last_cmd, command)
     )
     return Observation(t_s=d.time, q=q, qd=qd, base_quat_wxyz=quat, base_gyro=gyro,
                        last_command=last_cmd.copy(), command=command, privileged=privileged)
+
+
+class EstimateErrors:
+    """A controller's state estimate against the truth of the observation it came from, over
+    the ticks of an episode (a controller with ``state_estimate()``: the estimator-based MPCs)."""
+
+    def __init__(self):
+        self.velocity_mps: list[np.ndarray] = []  # (3,) estimated minus true base velocity, world
+        self.height_m: list[float] = []
+        self.contact_agree: list[float] = []
+
+    def add(self, estimate, truth: Privileged) -> None:
+        self.velocity_mps.append(np.asarray(estimate.base_linvel_mps) - truth.base_linvel_mps)
+        self.height_m.append(float(estimate.base_pos_m[2] - truth.base_pos_m[2]))
+        self.contact_agree.append(float(np.mean(np.asarray(estimate.contact) == truth.foot_contact)))
+        self._xy = np.asarray(estimate.base_pos_m[:2]) - truth.base_pos_m[:2]
+
+    def summary(self) -> dict:
+        """RMS errors (horizontal and vertical velocity, height), the horizontal drift at the end
+        and the fraction of foot points whose contact was estimated right."""
+        if not self.height_m:
+            return {}
+        v = np.array(self.velocity_mps)
+        return {"estimate_velocity_xy_rms_mps": float(np.sqrt(np.mean(np.sum(v[:, :2] ** 2, axis=1)))),
+                "estimate_velocity_x_mean_mps": float(v[:, 0].mean()),
+                "estimate_velocity_z_rms_mps": float(np.sqrt(np.mean(v[:, 2] ** 2))),
+                "estimate_height_rms_m": float(np.sqrt(np.mean(np.square(self.height_m)))),
+                "estimate_drift_xy_m": float(np.hypot(*self._xy)),
+                "estimate_contact_agreement": float(np.mean(self.contact_agree))}
+
+
+def hold_nominal(sim: Simulation, command_mode: str, steps: int) -> None:
+    """Step the physics ``steps`` times with the leg PD of the paper's gains at the nominal pose
+    (the actuators in ``command_mode``: torque computed here, or the nominal targets)."""
+    d, idx = sim.data, sim.index
+    for _ in range(steps):
+        if command_mode == "torque":
+            d.ctrl[idx.leg_act] = KP_LEG * (NOMINAL_LEG_Q - d.qpos[idx.leg_qpos]) - KD_LEG * d.qvel[idx.leg_dof]
+        else:
+            d.ctrl[idx.leg_act] = NOMINAL_LEG_Q
+        sim.step()
 
 
 def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation | None = None, *,
@@ -327,6 +385,11 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
     m, d, idx = sim.model, sim.data, sim.index
     dt = config.timestep_s
     noise = config.observation_noise
+    faults = SensorFaults.of(physics) if physics.has_sensor_faults else None
+    if start is None and (config.init_base_velocity_mps > 0 or config.init_hold_max_s > 0):  # own stream: old seeds keep theirs
+        init_rng = np.random.default_rng([int(config.seed), 0x1417])
+        sim.add_base_velocity(np.r_[init_rng.uniform(-config.init_base_velocity_mps, config.init_base_velocity_mps, 2), 0.0])
+        hold_nominal(sim, controller.command_mode, int(round(init_rng.uniform(0.0, config.init_hold_max_s) / dt)))
 
     n_total = int(round(config.duration_s / dt))
     ctrl_every = max(1, int(round(controller.control_period_s / dt)))
@@ -350,13 +413,15 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
     fell, fall_reason, fall_time, error = False, None, None, None
     first = 0
     if start is None:
-        controller.reset(_observe(sim, rng, noise, last_cmd, command))
+        controller.reset(_observe(sim, rng, noise, last_cmd, command, faults))
     else:
         sim.set_state(start.mj_state)
         first, last_cmd, command = start.step, start.last_cmd.copy(), start.command.copy()
         pending = deque(start.pending)
         rng.bit_generator.state = start.rng_state
     snapshot: list[Snapshot] = []
+    state_estimate = getattr(controller, "state_estimate", None)
+    estimate_errors = EstimateErrors()
 
     def take_snapshot():
         snapshot.append(Snapshot(step=i, mj_state=sim.get_state(), controller=copy.deepcopy(controller), last_cmd=last_cmd.copy(),
@@ -366,15 +431,18 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
     n = first
     for i in range(first, n_total):
         if sensor_lag_steps:
-            observed.append(_observe(sim, rng, noise, last_cmd, command))
+            observed.append(_observe(sim, rng, noise, last_cmd, command, faults))
         if i % ctrl_every == 0 and not (start is not None and i == first):
             command = config.command.at(d.time)
             if sensor_lag_steps:  # the state of sensor_lag_steps ago (the oldest kept), with today's command
                 obs = dataclasses.replace(observed[0], t_s=d.time, last_command=last_cmd.copy(), command=command)
             else:
-                obs = _observe(sim, rng, noise, last_cmd, command)
+                obs = _observe(sim, rng, noise, last_cmd, command, faults)
             try:
                 out = np.asarray(controller.act(obs), dtype=float)
+                estimate = state_estimate() if state_estimate is not None else None
+                if estimate is not None:
+                    estimate_errors.add(estimate, obs.privileged)
             except Exception as exc:  # a controller bug ends the episode, recorded, never a crash
                 error = f"{type(exc).__name__}: {exc}"
                 break
@@ -427,7 +495,7 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
     d.xfrc_applied[:] = 0.0
     return EpisodeResult(
         controller=controller.name, config=config, record=record, fell=fell, fall_reason=fall_reason,
-        fall_time_s=fall_time, error=error, diagnostics=dict(controller.diagnostics()),
+        fall_time_s=fall_time, error=error, diagnostics={**controller.diagnostics(), **estimate_errors.summary()},
         push_start_s=tuple(p.start_s for p in pushes), total_mass_kg=float(m.body_subtreemass[0]),
         snapshot=snapshot[0] if snapshot else None,
     )

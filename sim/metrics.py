@@ -7,13 +7,17 @@ Energy models, all from the same logged leg torque ``tau`` and joint velocity ``
 
 - ``power_mean_w``: the paper's sum_j |tau_j qd_j| (every joint's work counted positive);
 - ``positive_power_w``: sum_j max(tau_j qd_j, 0) (negative work free, nothing paid for it);
-- ``electrical_power_w``: sum_j max(tau_j qd_j + R / k_t^2 tau_j^2, 0), what the actuators
-  draw with copper losses when no joint gives energy back (no regeneration);
-- ``electrical_regen_power_w``: sum_j (tau_j qd_j + R / k_t^2 tau_j^2), every joint's
-  negative electrical power returned to the bus without loss (full regeneration).
+- ``electrical_power_w``: sum_m max(tau_m b_dot_m + R / k_t^2 tau_m^2, 0) over BRUCE's ten
+  leg motors m (joint torques and speeds through its transmission, :mod:`sim.actuator`), what
+  the motors draw with copper losses when no motor gives energy back (no regeneration);
+- ``electrical_regen_power_w``: sum_m (tau_m b_dot_m + R / k_t^2 tau_m^2), every motor's
+  negative electrical power returned to the bus without loss (full regeneration);
+- ``electrical_power_low_w`` / ``_high_w`` and ``electrical_regen_power_low_w`` / ``_high_w``:
+  the same at the ends of the winding-resistance band (:data:`sim.actuator.COPPER_LOSS_BAND`;
+  the unsuffixed ones use the central :data:`sim.actuator.BEAR_KOALA`).
 
-The two electrical models bound what a battery pays (joints that share a bus trade energy
-between them: in between). R and k_t: :data:`sim.actuator.BEAR_KOALA`.
+The two electrical models bound what a battery pays (motors that share a bus trade energy
+between them: in between).
 """
 
 from __future__ import annotations
@@ -22,21 +26,36 @@ import math
 
 import numpy as np
 
-from sim.actuator import BEAR_KOALA, ActuatorElectrics
+from sim.actuator import BEAR_KOALA, COPPER_LOSS_BAND, ActuatorElectrics, joint_electrical_power_w, motor_electrical_power_w
 from sim.terrain import Terrain
 from sim.rotations import yaw
 
 GRAVITY_MPS2 = 9.81
-METRICS_VERSION = 2
+METRICS_VERSION = 3
 """Version of what :func:`episode_metrics` returns; bump it when a metric is added or its
 definition changes, so that stored results measured before are measured again.
-2: the energy models (positive mechanical, electrical with and without regeneration)."""
+2: the energy models (positive mechanical, electrical with and without regeneration).
+3: electrical power per motor through BRUCE's transmission, and at the ends of the band."""
+ELECTRICAL_METRICS = {"electrical_power_w": False, "electrical_regen_power_w": True}
+"""The electrical power metrics and whether each counts regeneration; each also at every level of
+:data:`sim.actuator.COPPER_LOSS_BAND` (:func:`band_metric`)."""
 
 
-def metrics_identity(actuator: ActuatorElectrics = BEAR_KOALA) -> dict:
+def band_metric(metric: str, level: str) -> str:
+    """Name of an electrical metric at a level of the band: ("electrical_power_w", "low") ->
+    "electrical_power_low_w"."""
+    if metric not in ELECTRICAL_METRICS or level not in COPPER_LOSS_BAND:
+        raise ValueError(f"no band metric for {metric!r} at {level!r}; metrics {tuple(ELECTRICAL_METRICS)}, "
+                         f"levels {tuple(COPPER_LOSS_BAND)}")
+    return metric.removesuffix("_w") + f"_{level}_w"
+
+
+def metrics_identity(actuator: ActuatorElectrics = BEAR_KOALA,
+                     band: dict[str, ActuatorElectrics] = COPPER_LOSS_BAND) -> dict:
     """What decides the metrics of a record besides the record: their version and the
-    actuator constants of the electrical models."""
-    return {"version": METRICS_VERSION, "actuator": actuator.identity()}
+    actuator constants of the electrical models (central and band)."""
+    return {"version": METRICS_VERSION, "actuator": actuator.identity(),
+            "band": {level: a.identity() for level, a in band.items()}}
 
 
 def steady_window(t_s: np.ndarray, warmup_s: float) -> np.ndarray:
@@ -98,14 +117,15 @@ def positive_mechanical_power(tau: np.ndarray, qd: np.ndarray) -> np.ndarray:
 
 
 def electrical_power(tau: np.ndarray, qd: np.ndarray, actuator: ActuatorElectrics = BEAR_KOALA, *,
-                     regeneration: bool) -> np.ndarray:
-    """Electrical power (W) per sample, (n, j) -> (n,): sum over joints of
-    ``tau qd + R / k_t^2 tau^2`` (mechanical power plus copper loss). Without regeneration
-    each joint's negative electrical power is lost (clipped at 0 per joint); with it, it is
-    returned to the bus, so the sum (and a sample) may be negative."""
-    tau = np.asarray(tau)
-    per_joint = joint_power(tau, qd) + actuator.copper_loss_w_per_nm2 * tau ** 2
-    return (per_joint if regeneration else np.maximum(per_joint, 0.0)).sum(axis=1)
+                     regeneration: bool, per_motor: bool = True) -> np.ndarray:
+    """Electrical power (W) per sample, (n, 10 leg joints) -> (n,): the sum over BRUCE's ten
+    leg motors of ``tau_m b_dot_m + R / k_t^2 tau_m^2`` (mechanical power plus copper loss, the
+    joints' torques and speeds through the transmission: :func:`sim.actuator.motor_electrical_power_w`).
+    Without regeneration each motor's negative electrical power is lost (clipped at 0 per
+    motor); with it, it is returned to the bus, so the sum (and a sample) may be negative.
+    ``per_motor=False``: the older model of one actuator per joint (any number of joints)."""
+    per = (motor_electrical_power_w if per_motor else joint_electrical_power_w)(tau, qd, actuator)
+    return (per if regeneration else np.maximum(per, 0.0)).sum(axis=-1)
 
 
 def mean_of(power_w: np.ndarray) -> float:
@@ -137,10 +157,12 @@ def episode_length_s(t_s: np.ndarray, dt_s: float) -> float:
 
 def episode_metrics(
     *, t_s, base_pos, base_quat, base_linvel, tau, qd, dt_s: float, mass_kg: float,
-    command_vx_mps: float, warmup_s: float, actuator: ActuatorElectrics = BEAR_KOALA, terrain: Terrain | None = None,
+    command_vx_mps: float, warmup_s: float, actuator: ActuatorElectrics = BEAR_KOALA,
+    band: dict[str, ActuatorElectrics] = COPPER_LOSS_BAND, terrain: Terrain | None = None,
 ) -> dict:
     """All summary metrics of one episode over the window after ``warmup_s`` (the energy
-    models of the module docstring with the constants of ``actuator``). On a ``terrain``,
+    models of the module docstring with the constants of ``actuator``, and the electrical ones
+    also with those of each level of ``band``). On a ``terrain``,
     speeds are along its surface and the body height is above the ground under the base."""
     win = steady_window(t_s, warmup_s)
     yaw = yaw_from_quat(base_quat[win])
@@ -153,6 +175,9 @@ def episode_metrics(
     speed = mean_forward_speed(v_heading[:, 0])
     energy = motor_energy(tau[win], qd[win], dt_s)
     height_mean, height_std = body_height_stats(height)
+    electrical = {band_metric(metric, level) if level else metric:
+                  mean_of(electrical_power(tau[win], qd[win], constants, regeneration=regeneration))
+                  for level, constants in ((None, actuator), *band.items()) for metric, regeneration in ELECTRICAL_METRICS.items()}
     distance = speed * win.sum() * dt_s if win.any() else math.nan
     return dict(
         duration_s=episode_length_s(t_s, dt_s),
@@ -163,8 +188,7 @@ def episode_metrics(
         speed_error_mps=speed_tracking_error(speed, command_vx_mps),
         power_mean_w=mean_motor_power(tau[win], qd[win]),
         positive_power_w=mean_of(positive_mechanical_power(tau[win], qd[win])),
-        electrical_power_w=mean_of(electrical_power(tau[win], qd[win], actuator, regeneration=False)),
-        electrical_regen_power_w=mean_of(electrical_power(tau[win], qd[win], actuator, regeneration=True)),
+        **electrical,
         energy_j=energy,
         body_height_mean_m=height_mean,
         body_height_std_m=height_std,

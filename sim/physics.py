@@ -2,7 +2,9 @@
 
 A :class:`PhysicsVariation` is applied by :func:`sim.harness.run_episode` to the model it
 steps (after the controller has set its actuation mode); the controller keeps planning with
-its own nominal model. The default instance is the nominal robot and changes nothing.
+its own nominal model. Its sensor faults (``SensorFaults``: IMU attitude and gyro biases, an
+encoder offset) change only what every controller observes. The default instance is the
+nominal robot and changes nothing.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ from functools import cached_property
 import mujoco
 import numpy as np
 
-from sim.robot import RobotIndex
+from sim.robot import LEG_JOINTS, RobotIndex
+from sim.rotations import compose, quat_from_euler_xyz
 from sim.terrain import Terrain
 
 PAPER_NOISE_1SIGMA = {"q_rad": 0.03, "qd_radps": 0.6, "ang_vel_radps": 0.06, "euler_rad": 0.018}
@@ -81,6 +84,21 @@ class PhysicsVariation:
     """Terrain: x of the step's edge, ahead of the start [m]."""
     terrain_seed: int = 0
     """Terrain: seed of the rough field."""
+    imu_roll_bias_rad: float = 0.0
+    """Sensor fault: the IMU's orientation is rolled by this about the base's x axis (a mounting
+    or attitude error; what every controller reads as ``base_quat_wxyz``) [rad]."""
+    imu_pitch_bias_rad: float = 0.0
+    """Sensor fault: the IMU's orientation is pitched by this about the base's y axis [rad]."""
+    gyro_bias_x_radps: float = 0.0
+    """Sensor fault: constant offset of the gyro's x (roll rate) reading [rad/s]."""
+    gyro_bias_y_radps: float = 0.0
+    """Sensor fault: constant offset of the gyro's y (pitch rate) reading [rad/s]."""
+    gyro_bias_z_radps: float = 0.0
+    """Sensor fault: constant offset of the gyro's z (yaw rate) reading [rad/s]."""
+    encoder_offset_rad: float = 0.0
+    """Sensor fault: the encoder of ``encoder_offset_joint`` reads this much more than the joint's angle [rad]."""
+    encoder_offset_joint: str = "knee_pitch_r"
+    """The leg joint (``sim.robot.LEG_JOINTS``) whose encoder is offset by ``encoder_offset_rad``."""
 
     def __post_init__(self):
         for f in fields(self):
@@ -101,6 +119,9 @@ class PhysicsVariation:
                 raise ValueError(f"physics variation {name} must be >= 0, got {v}")
         if self.payload_kg <= -1.0:
             raise ValueError(f"physics variation payload_kg must be > -1 kg, got {self.payload_kg}")
+        if self.encoder_offset_joint not in LEG_JOINTS:
+            raise ValueError(f"physics variation encoder_offset_joint must be one of {', '.join(LEG_JOINTS)}, "
+                             f"got {self.encoder_offset_joint!r}")
         if self.integrator is not None and self.integrator not in INTEGRATORS:
             raise ValueError(f"physics variation integrator must be one of {sorted(INTEGRATORS)}, got {self.integrator!r}")
         self.terrain  # validates the terrain fields
@@ -130,6 +151,37 @@ class PhysicsVariation:
     def has_wind(self) -> bool:
         return bool(self.wind_force_x_n or self.wind_force_y_n)
 
+    @property
+    def has_sensor_faults(self) -> bool:
+        """Whether the IMU, the gyro or an encoder reads wrong (``SensorFaults``)."""
+        return SensorFaults.of(self).active
+
+
+@dataclass(frozen=True)
+class SensorFaults:
+    """The systematic sensor errors of a variation, applied by the harness to what every
+    controller observes (the simulated physics and the ``privileged`` truth stay as they are)."""
+
+    imu_bias_quat_wxyz: np.ndarray  # (4,) R_true_measured: the measured frame in the true base frame
+    gyro_bias_radps: np.ndarray  # (3,) base frame
+    encoder_offset_rad: np.ndarray  # (10,) LEG_JOINTS order
+
+    @staticmethod
+    def of(v: "PhysicsVariation") -> "SensorFaults":
+        offset = np.zeros(len(LEG_JOINTS))
+        offset[LEG_JOINTS.index(v.encoder_offset_joint)] = v.encoder_offset_rad
+        return SensorFaults(imu_bias_quat_wxyz=quat_from_euler_xyz([v.imu_roll_bias_rad, v.imu_pitch_bias_rad, 0.0]),
+                            gyro_bias_radps=np.array([v.gyro_bias_x_radps, v.gyro_bias_y_radps, v.gyro_bias_z_radps]),
+                            encoder_offset_rad=offset)
+
+    @property
+    def active(self) -> bool:
+        return bool(np.any(self.imu_bias_quat_wxyz[1:]) or np.any(self.gyro_bias_radps) or np.any(self.encoder_offset_rad))
+
+    def apply(self, q: np.ndarray, quat_wxyz: np.ndarray, gyro_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(encoders, IMU quaternion, gyro) as the faulty sensors report them."""
+        return q + self.encoder_offset_rad, compose(quat_wxyz, self.imu_bias_quat_wxyz), gyro_radps + self.gyro_bias_radps
+
 
 def parse_variation(text: str) -> tuple[str, list]:
     """``name=v1,v2,...`` -> (field name, values), with a one-line error for anything else."""
@@ -142,7 +194,7 @@ def parse_variation(text: str) -> tuple[str, list]:
     parsed = []
     for v in values.split(","):
         v = v.strip()
-        if name == "integrator":
+        if name in STRING_FIELDS:
             parsed.append(v)
         elif v.lower() in ("none", "nominal"):
             parsed.append(None)
@@ -155,6 +207,13 @@ def parse_variation(text: str) -> tuple[str, list]:
         raise ValueError(f"--vary {name}: give at least one value")
     PhysicsVariation(**{name: parsed[0]})  # validates the first value; the others when built
     return name, parsed
+
+
+SENSOR_FAULT_FIELDS = frozenset({"imu_roll_bias_rad", "imu_pitch_bias_rad", "gyro_bias_x_radps", "gyro_bias_y_radps",
+                                  "gyro_bias_z_radps", "encoder_offset_rad", "encoder_offset_joint"})
+"""Variations of what the controller observes, not of the physics (the harness applies them, in any engine)."""
+STRING_FIELDS = ("integrator", "encoder_offset_joint")
+"""Variations whose values are names, not numbers."""
 
 
 def variation_names() -> list[str]:

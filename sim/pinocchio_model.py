@@ -93,6 +93,8 @@ BASE_QUAT_Q = slice(3, 7)
 quaternion; checked by ``build_pinocchio``), in MuJoCo as in Pinocchio's free flyer."""
 BASE_LINVEL_V = slice(0, 3)
 """The base linear velocity in qvel / v (the free joint's first three dofs)."""
+BASE_ANGVEL_V = slice(3, 6)
+"""The base angular velocity in qvel / v (base frame in both; the free joint's last three dofs)."""
 _WXYZ_TO_XYZW = [1, 2, 3, 0]
 
 

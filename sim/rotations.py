@@ -52,6 +52,14 @@ def from_heading_frame(yaw_rad, v) -> np.ndarray:
     return Rotation.from_euler("z", np.asarray(yaw_rad, dtype=float).reshape(-1, 1)).apply(v)
 
 
+def compose(quat_a_wxyz, quat_b_wxyz) -> np.ndarray:
+    """The rotation a then b in a's frame, R_a R_b, as (..., 4) w, x, y, z (broadcast)."""
+    a, b = np.asarray(quat_a_wxyz, dtype=float), np.asarray(quat_b_wxyz, dtype=float)
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    a, b = np.broadcast_to(a, shape).reshape(-1, 4), np.broadcast_to(b, shape).reshape(-1, 4)
+    return (_rotation(a) * _rotation(b)).as_quat(scalar_first=True).reshape(shape)
+
+
 def cos_tilt(quat_wxyz) -> np.ndarray:
     """Cosine of the angle between the body z axis and the world vertical, (..., 4) -> (...)."""
     q = np.asarray(quat_wxyz, dtype=float)

@@ -7,7 +7,8 @@ from evaluation import compare
 
 FIELDS = {"controller", "speed_cmd_mps", "run", "seed", "fell", "duration_s", "speed_mean_mps", "speed_error_mps",
           "power_mean_w", "positive_power_w", "electrical_power_w", "electrical_regen_power_w", "energy_j",
-          "body_height_mean_m", "body_height_std_m", "cost_of_transport"}
+          "body_height_mean_m", "body_height_std_m", "cost_of_transport", "electrical_power_low_w", "electrical_power_high_w",
+          "electrical_regen_power_low_w", "electrical_regen_power_high_w"}
 
 
 def test_compare_stand_and_zero(tmp_path, capsys):
@@ -24,11 +25,15 @@ def test_compare_stand_and_zero(tmp_path, capsys):
     assert {"positive_power_w", "electrical_power_w", "electrical_regen_power_w"} <= set(
         (out / "summary.csv").read_text().splitlines()[0].split(","))
     stats_head = (out / "stats.csv").read_text().splitlines()[0].split(",")
-    assert {"positive_power_w_mean", "electrical_power_w_ci95", "electrical_regen_power_w_mean"} <= set(stats_head)
+    assert {"positive_power_w_mean", "electrical_power_w_ci95", "electrical_regen_power_w_mean",
+            "electrical_power_low_w_mean", "electrical_regen_power_high_w_ci95"} <= set(stats_head)
     stand = by["stand", 0]
     assert stand["electrical_regen_power_w"] <= stand["electrical_power_w"] and stand["positive_power_w"] <= stand["power_mean_w"]
+    # standing: copper losses dominate, so the band orders the electrical power as it orders R
+    assert stand["electrical_power_low_w"] < stand["electrical_power_w"] < stand["electrical_power_high_w"]
     report = (out / "report.md").read_text()
     assert "## Energy models" in report and "R / k_t^2" in report and (out / "energy_models.png").exists()
+    assert "P_el low c [W]" in report and "high R = 0.6 ohm (c = 4.90 W/(N m)^2)" in report  # the band, explained
     assert "stand" in capsys.readouterr().out
 
     # a second call with the same --out resumes: nothing is re-run
@@ -110,11 +115,12 @@ def test_stats_per_group_and_pairs():
     assert "NOT SIGNIFICANT" in compare.format_pairwise(list(pairs.values()))
 
 
-def test_the_condition_is_in_the_trial_identity_and_nominal_keeps_the_old_one():
+def test_the_condition_is_in_the_trial_identity_and_nominal_trials_of_the_old_initial_state_rerun():
     from evaluation.trials import TrialSpec, VariedCondition
 
     nominal = TrialSpec(controller="stand", speed_cmd_mps=0.1, run=1, seed=1, duration_s=2.0, fingerprint="f")
-    assert (nominal.key, nominal.settings_key) == ("c713f6204371c061", "c9c4914b558b8653")  # as before --condition
+    # the keys before the initial state's perturbation (issue 43): such stored results run again
+    assert nominal.key != "c713f6204371c061" and nominal.settings_key != "c9c4914b558b8653"
     cond = VariedCondition()
     varied = [TrialSpec(controller="stand", speed_cmd_mps=0.1, run=r, seed=r, duration_s=12.0, fingerprint="f",
                         pushes=cond.pushes(r, 2.0, 12.0), condition=cond.identity()) for r in range(3)]
@@ -200,6 +206,7 @@ def test_power_ratios_against_a_reference_controller():
 
 def test_the_ratio_table_has_one_row_per_energy_model():
     models = [m for m, _ in compare.ENERGY_MODELS]
+    assert {"electrical_power_low_w", "electrical_power_high_w", "electrical_regen_power_low_w"} <= set(models)  # the band
     groups = [dict(controller=c, speed_cmd_mps=0.15, **{f"{m}_mean": p * (1 + i) for i, m in enumerate(models)})
               for c, p in (("eco", 2.0), ("ppo", 4.0), ("mpc", 9.0))]
     groups[1]["electrical_power_w_mean"] = 0.9 * groups[0]["electrical_power_w_mean"]  # the order flips

@@ -26,3 +26,18 @@ def test_imports_run_one_way_sim_then_controllers_then_evaluation():
                          else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
                 wrong += [f"{path.relative_to(root)} imports {n}" for n in names if n.split(".")[0] in above]
     assert not wrong, wrong
+
+
+def test_the_deployed_policy_imports_nothing_from_training():
+    """policy.py, spec.py, store.py and networks.py run a checkpoint without the training code."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "controllers" / "eco_policy"
+    wrong = []
+    for name in ("policy.py", "spec.py", "store.py", "networks.py"):
+        for node in ast.walk(ast.parse((root / name).read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            wrong += [f"{name} imports {n}" for n in names if n.startswith("controllers.eco_policy.training")]
+    assert not wrong, wrong

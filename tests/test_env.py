@@ -182,6 +182,7 @@ def test_the_electrical_energy_model_costs_what_the_metrics_say():
         EnvConfig(energy_model="chemical")
     env = BruceVecEnv(EnvConfig(num_envs=2, energy_model="electrical", **QUIET), seed=0)
     env.reset()
-    _, _, _, cost, _, _, _ = env.step(np.zeros((2, 10)))
+    for _ in range(3):  # the first step's settling onto the feet: every motor may give energy back (cost 0)
+        _, _, _, cost, _, _, _ = env.step(np.zeros((2, 10)))
     assert (cost > 0).all()  # standing still: copper losses, no mechanical work to speak of
     env.close()

@@ -13,7 +13,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _group(controller, speed, power, falls=0, runs=2):
     metrics = {"speed_mean_mps": speed, "power_mean_w": power, "positive_power_w": 0.6 * power,
-               "electrical_power_w": power + 10.0, "electrical_regen_power_w": power + 9.0, "cost_of_transport": 0.5}
+               "electrical_power_w": power + 10.0, "electrical_regen_power_w": power + 9.0, "cost_of_transport": 0.5,
+               "electrical_power_low_w": power + 5.0, "electrical_power_high_w": power + 20.0,
+               "electrical_regen_power_low_w": power + 4.0, "electrical_regen_power_high_w": power + 19.0}
     return {"controller": controller, "speed_cmd_mps": speed, "runs": runs, "falls": falls, "failures": 0,
             **{f"{k}_mean": v for k, v in metrics.items()}, **{f"{k}_ci95": 0.01 for k in metrics}}
 
@@ -38,12 +40,17 @@ def test_tables_from_a_tiny_fake_result():
               "varied": [_group("eco", 0.1, 2.1, falls=1), _group("ppo", 0.1, 4.2)]}
     table = headline.headline_table(groups, ["ppo", "eco"])
     rows = table.splitlines()
-    assert len(rows) == 4 and rows[2].startswith("| `ppo` | 0.10 | 0.100 | 4 | 2.4 | 14 | 13 | 0.50 | 0/2 / 0/2 |")
+    # electrical: central coefficient, the band's ends in brackets (low 9 W, high 24 W)
+    assert len(rows) == 4 and rows[2].startswith("| `ppo` | 0.10 | 0.100 | 4 | 2.4 | 14 (9-24) | 13 (8-23) | 0.50 | 0/2 / 0/2 |")
     assert rows[3].endswith("| 0/2 / 1/2 |")
     ratios = headline.ratio_table(groups["nominal"], "eco").splitlines()
-    assert ratios[0] == "| power / `eco` | `ppo` 0.10 |" and len(ratios) == 2 + 4  # one row per energy model
+    assert ratios[0] == "| power / `eco` | `ppo` 0.10 |" and len(ratios) == 2 + 8  # a row per model and band end
     assert ratios[2].startswith("| mechanical sum \\|tau qd\\| (paper) |")  # a "|" in a cell is escaped
     assert "| 2.00 |" in ratios[2] and ratios[4].endswith(f"| {14 / 12:.2f} |")  # electrical: 14 W / 12 W
+    assert ratios[5].startswith("| electrical, no regeneration, low c = 1.22 W/(N m)^2 |") and ratios[5].endswith(f"| {9 / 7:.2f} |")
+    assert ratios[6].startswith("| electrical, no regeneration, high c = 4.90") and ratios[6].endswith(f"| {24 / 22:.2f} |")
+    compact = headline.ratio_table(groups["nominal"], "eco", band_in_cells=True).splitlines()
+    assert len(compact) == 2 + 4 and compact[4].endswith(f"| {14 / 12:.2f} ({9 / 7:.2f}-{24 / 22:.2f}) |")
     assert "not measured" in headline.ratio_table(groups["nominal"], "mpc")
     pushes = {"thresholds": [{"controller": "ppo", "duration_s": 0.1, "direction_deg": d, "source": "grid", "threshold_n": f}
                              for d, f in ((0.0, 30.0), (90.0, 8.0))],
@@ -63,7 +70,7 @@ def test_the_readme_stays_within_150_lines_with_a_full_block():
     assert line.endswith("in the weakest of 8 directions: `mpc` 9 N at 270°, `ppo` 9 N at 270°, `eco` 9 N at 270°.")
     best = headline.best_variant_line(groups, "mpc", ["centroidal_mpc"], "eco")  # the block of the default settings
     block = headline.readme_block("Made by ...", headline.headline_table(groups, labels),
-                                  headline.ratio_table(groups["nominal"], "eco"), line, settings, best)
+                                  headline.ratio_table(groups["nominal"], "eco", band_in_cells=True), line, settings, best)
     readme = (ROOT / "README.md").read_text()
     assert len(readme.splitlines()) <= 150
     assert len(headline.replace_block(readme, block).splitlines()) <= 150
@@ -84,6 +91,8 @@ def test_one_command_writes_the_page_and_the_readme_block(tmp_path, capsys):
     assert block.split("\n", 1)[1] in page  # the README's numbers are the page's
     assert "| `tap_test` | 0.00 |" in block and "| `tests.test_push:Tap` | 0.00 |" in block
     assert "electrical, no regeneration" in block and "`tests.test_push:Tap` 8 N at 0°" in block  # ratios, pushes
+    assert "R / k_t² = 2.45 W/(N m)², in brackets at the ends of its band, 1.22-4.90" in block  # the band, explained
+    assert "electrical, no regeneration, high c = 4.90 W/(N m)^2" in page  # the page's ratio rows at each end
     assert "| `tests.test_push:Tap` | 0.1 | 8 | 8 N at 0°, left lift-off |" in page
     assert "## Checkpoints and model" in page and "no checkpoint (model-based)" in page and "R / k_t^2" in page
     assert (out / "power_nominal.png").exists() and (out / "push_polar_0.1s.png").exists()

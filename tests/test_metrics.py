@@ -91,27 +91,56 @@ def test_energy_models_on_values_worked_out_by_hand():
     # joint powers tau qd: [[3, -2], [-1, 0]]; copper 2 tau^2: [[2, 8], [0.5, 0.5]]
     assert np.allclose(metrics.joint_power(tau, qd), [[3.0, -2.0], [-1.0, 0.0]])
     assert np.allclose(metrics.positive_mechanical_power(tau, qd), [3.0, 0.0])
-    assert np.allclose(metrics.electrical_power(tau, qd, actuator, regeneration=True), [3 - 2 + 2 + 8, -1 + 0.5 + 0.5])
-    assert np.allclose(metrics.electrical_power(tau, qd, actuator, regeneration=False), [5 + 6, 0 + 0.5])
+    per_joint = lambda regen: metrics.electrical_power(tau, qd, actuator, regeneration=regen, per_motor=False)
+    assert np.allclose(per_joint(True), [3 - 2 + 2 + 8, -1 + 0.5 + 0.5])
+    assert np.allclose(per_joint(False), [5 + 6, 0 + 0.5])
     assert np.allclose(metrics.motor_power(tau, qd), [5.0, 1.0])  # the paper's, unchanged
 
 
-def test_energy_models_order_and_zero_resistance():
-    """Every joint: max(p, 0) <= |p| and regen <= no regen; without copper loss the electrical
-    models are the mechanical ones."""
+def test_electrical_power_per_motor_by_hand():
+    """Sample 0, right hip: roll and pitch 1 N m, roll at 1 rad/s. The differential's motors carry
+    0 and -1 N m at 1 and -1 rad/s: 0 W and 1 + 2 * 1 = 3 W, where one actuator per joint would
+    draw (1 + 2) + 2 = 5 W. Sample 1, right knee 1 N m at 1 rad/s and ankle 1 N m at -4 rad/s: the
+    knee motor carries tau_a - tau_k = 0, the ankle motor 1 N m at qd_k + qd_a = -3 rad/s, so it
+    generates 3 - 2 = 1 W: 0 W without regeneration, -1 W with it (per joint: 3 W and 1 W)."""
     from dataclasses import replace
 
     from sim.actuator import BEAR_KOALA
+    from sim.robot import LEG_JOINTS
+
+    actuator = replace(BEAR_KOALA, torque_constant_nm_per_a=0.5, winding_resistance_ohm=0.5)  # c = 2 W/(N m)^2
+    tau, qd = np.zeros((2, len(LEG_JOINTS))), np.zeros((2, len(LEG_JOINTS)))
+    j = LEG_JOINTS.index
+    tau[0, [j("hip_roll_r"), j("hip_pitch_r")]] = 1.0
+    qd[0, j("hip_roll_r")] = 1.0
+    tau[1, [j("knee_pitch_r"), j("ankle_pitch_r")]] = 1.0
+    qd[1, [j("knee_pitch_r"), j("ankle_pitch_r")]] = (1.0, -4.0)
+    power = lambda regen, per_motor: metrics.electrical_power(tau, qd, actuator, regeneration=regen, per_motor=per_motor)
+    assert np.allclose(power(False, True), [3.0, 0.0]) and np.allclose(power(True, True), [3.0, -1.0])
+    assert np.allclose(power(False, False), [5.0, 3.0]) and np.allclose(power(True, False), [5.0, 1.0])
+    assert np.allclose(metrics.electrical_power(tau, qd, actuator, regeneration=True), power(True, True))  # the default
+
+
+def test_energy_models_order_and_zero_resistance():
+    """Every motor: max(p, 0) >= p, so regen <= no regen; copper losses only add; without copper
+    loss the regenerating model is the mechanical power (the transmission conserves power)."""
+    from dataclasses import replace
+
+    from sim.actuator import BEAR_KOALA, motor_torque_nm, motor_velocity_radps
 
     rng = np.random.default_rng(3)
     tau, qd = rng.normal(size=(200, 10)), rng.normal(size=(200, 10))
     positive, paper = metrics.positive_mechanical_power(tau, qd), metrics.motor_power(tau, qd)
     regen = metrics.electrical_power(tau, qd, regeneration=True)
     plain = metrics.electrical_power(tau, qd, regeneration=False)
-    assert np.all(positive <= paper + 1e-12) and np.all(regen <= plain + 1e-12) and np.all(plain >= positive - 1e-12)
+    assert np.all(positive <= paper + 1e-12) and np.all(regen <= plain + 1e-12)
     ideal = replace(BEAR_KOALA, winding_resistance_ohm=0.0)
-    assert np.allclose(metrics.electrical_power(tau, qd, ideal, regeneration=False), positive)
+    motor_positive = np.maximum(motor_torque_nm(tau) * motor_velocity_radps(qd), 0.0).sum(axis=1)
+    assert np.allclose(metrics.electrical_power(tau, qd, ideal, regeneration=False), motor_positive)
+    assert np.all(plain >= motor_positive - 1e-12)
     assert np.allclose(metrics.electrical_power(tau, qd, ideal, regeneration=True), (tau * qd).sum(axis=1))
+    per_joint = metrics.electrical_power(tau, qd, ideal, regeneration=False, per_motor=False)
+    assert np.allclose(per_joint, positive) and not np.allclose(per_joint, motor_positive)
 
 
 def test_actuator_constants_and_checks():
@@ -128,7 +157,7 @@ def test_actuator_constants_and_checks():
 
 
 def test_episode_metrics_report_every_energy_model_from_the_same_record():
-    from sim.actuator import BEAR_KOALA
+    from sim.actuator import BEAR_KOALA, COPPER_LOSS_BAND
 
     dt, n = 0.001, 3000
     t = np.arange(n) * dt
@@ -137,7 +166,22 @@ def test_episode_metrics_report_every_energy_model_from_the_same_record():
     out = metrics.episode_metrics(t_s=t, base_pos=np.zeros((n, 3)) + [0, 0, 0.44], base_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
                                   base_linvel=np.zeros((n, 3)), tau=tau, qd=qd, dt_s=dt, mass_kg=5.0,
                                   command_vx_mps=0.0, warmup_s=1.0)
-    c = BEAR_KOALA.copper_loss_w_per_nm2
     assert out["power_mean_w"] == pytest.approx(5.0) and out["positive_power_w"] == pytest.approx(2.5)
-    assert out["electrical_regen_power_w"] == pytest.approx(10 * c)
-    assert out["electrical_power_w"] == pytest.approx(5 * (0.5 + c) + 5 * max(c - 0.5, 0.0))
+    # per leg the motors carry torques (1, 1, 0, 2, 1) N m: copper loss 7 c, where one actuator per
+    # joint would lose 5 c; each motor's mechanical power (at most 1 W) is below its copper loss,
+    # so no motor generates and both electrical models give the same 14 c
+    for level, constants in (("", BEAR_KOALA), *((f"_{k}", a) for k, a in COPPER_LOSS_BAND.items())):
+        c = constants.copper_loss_w_per_nm2
+        assert out[f"electrical_regen_power{level}_w"] == pytest.approx(14 * c)
+        assert out[f"electrical_power{level}_w"] == pytest.approx(14 * c)
+    assert out["electrical_power_low_w"] < out["electrical_power_w"] < out["electrical_power_high_w"]
+
+
+def test_band_metric_names_and_the_identity_of_stored_metrics():
+    from sim.actuator import COPPER_LOSS_BAND
+
+    assert metrics.band_metric("electrical_regen_power_w", "high") == "electrical_regen_power_high_w"
+    with pytest.raises(ValueError, match="power_mean_w"):
+        metrics.band_metric("power_mean_w", "low")
+    identity = metrics.metrics_identity()
+    assert identity["version"] >= 3 and set(identity["band"]) == set(COPPER_LOSS_BAND)

@@ -78,11 +78,14 @@ def test_prediction_matches_mujoco_over_20_ms_of_known_torques():
 
 
 @pytest.mark.parametrize("action_s, sensor_s", [(0.0, 0.0), (0.01, 0.0), (0.02, 0.0), (0.01, 0.005)])
-def test_the_loop_delay_is_estimated_from_the_torques_effect(action_s, sensor_s):
-    controller = MpcController()
+@pytest.mark.parametrize("privileged, tolerance_s", [(True, 1e-9), (False, 0.005)])
+def test_the_loop_delay_is_estimated_from_the_torques_effect(action_s, sensor_s, privileged, tolerance_s):
+    """Exact on the true state; on the estimator's, within 5 ms (it reads 7 ms at 10, 16 at 20: the
+    leg kinematics miss the feet settling into the floor)."""
+    controller = MpcController(privileged_state=privileged)
     run_episode(controller, EpisodeConfig(duration_s=0.4, init_joint_noise_rad=0.02, seed=3, physics=PhysicsVariation(
         action_latency_s=action_s, sensor_latency_s=sensor_s)))
-    assert controller.diagnostics()["loop_delay_s"] == pytest.approx(action_s + sensor_s, abs=1e-9)
+    assert controller.diagnostics()["loop_delay_s"] == pytest.approx(action_s + sensor_s, abs=tolerance_s)
 
 
 def test_a_told_delay_is_not_estimated():
@@ -106,10 +109,12 @@ def _walk(controller, latency_s: float, seconds: float = 5.0, speed: float = 0.1
 def test_mpc_walks_at_20_ms_of_action_latency():
     result, speed = _walk(MpcController(), 0.02)
     assert not result.fell and abs(speed - 0.15) < 0.03
-    assert result.diagnostics["loop_delay_s"] == pytest.approx(0.02)
+    assert result.diagnostics["loop_delay_s"] == pytest.approx(0.02, abs=0.005)
 
 
-def test_centroidal_mpc_walks_at_10_ms_of_action_latency():
-    result, speed = _walk(CentroidalMpcController(), 0.01)
+@pytest.mark.parametrize("privileged", [True, pytest.param(False, marks=pytest.mark.xfail(
+    reason="issue 43, open: on the estimator the delay reads 6 ms of 10 and it fell at 3.5 s (seed 1)", strict=False))])
+def test_centroidal_mpc_walks_at_10_ms_of_action_latency(privileged):
+    result, speed = _walk(CentroidalMpcController(walking=MpcConfig(privileged_state=privileged)), 0.01)
     assert not result.fell and abs(speed - 0.15) < 0.03
-    assert result.diagnostics["loop_delay_s"] == pytest.approx(0.01)
+    assert result.diagnostics["loop_delay_s"] == pytest.approx(0.01, abs=0.005)

@@ -14,8 +14,8 @@ TINY = ["--num-envs", "16", "--steps-per-env", "8", "--actor-hidden", "32", "32"
         "--gate-speed-ratio=-1e9", "--robust-gate-fall-s", "0", "--robust-gate-speed-ratio=-1e9",
         "--pipeline.walk-hold-iterations", "1", "--pipeline.min-time-between-falls-s", "0",
         "--pipeline.track-min-iterations", "1", "--pipeline.track-max-iterations", "2", "--pipeline.walker-num-envs", "8",
-        "--pipeline.walker-steps-per-env", "10", "--pipeline.robust-step", "0.5", "--pipeline.robust-hold-iterations", "1",
-        "--pipeline.energy-ramp-iterations", "4"]
+        "--pipeline.walker-steps-per-env", "10", "--pipeline.robust-step", "0.5", "--pipeline.energy-ramp-iterations", "4",
+        "--pipeline.energy-max-iterations", "5"]
 
 
 def phases(run):
@@ -24,7 +24,7 @@ def phases(run):
 
 def test_the_default_recipe_runs_every_phase_records_them_and_resumes_across_them(tmp_path):
     full, part = tmp_path / "full", tmp_path / "part"
-    assert train_main(["--algo", "eco", "--iterations", "13", "--out", str(full), *TINY]) == 0
+    assert train_main(["--algo", "eco", "--iterations", "16", "--out", str(full), *TINY]) == 0
     assert [p for p, _ in phases(full)] == list(PHASES)
     cfg = json.loads((full / "config.json").read_text())
     assert cfg["recipe"] == "pipeline" and cfg["algo"]["multiplier_rule"] == "pid"
@@ -34,11 +34,16 @@ def test_the_default_recipe_runs_every_phase_records_them_and_resumes_across_the
     slope = Pipeline.terrain_slope_deg / Pipeline.robust_max_scale  # +-terrain_slope_deg once r reaches its ceiling
     assert cfg["env"]["randomization"]["slope_deg"] == cfg["env"]["randomization"]["side_slope_deg"] == [-slope, slope]
     a = rows(full / "progress.csv")
-    energy_start = dict(phases(full))["energy"]
-    assert [float(r["robust_scale"]) for r in a][energy_start:] == [0.5] * (13 - energy_start)  # r held at the ceiling
+    energy_start, robust_start = dict(phases(full))["energy"], dict(phases(full))["robust"]
+    assert 4 <= robust_start - energy_start <= 5  # not before the threshold's ramp is over, at most its max
+    r = [float(x["robust_scale"]) for x in a]
+    assert all(v != v for v in r[:robust_start])  # nominal physics until the robust phase
+    assert r[robust_start:] == [0.0] + [0.5] * (15 - robust_start)  # ramped to its ceiling, then held
+    # the energy constraint stays in force while the robustness ramps up
+    assert [float(x["energy_limit_w"]) for x in a][robust_start:] == pytest.approx([end_w] * (16 - robust_start))
     # stopped in the middle of a phase, resumed in a later call: the same run
     assert train_main(["--algo", "eco", "--iterations", "6", "--out", str(part), *TINY]) == 0
-    assert train_main(["--resume", str(part), "--iterations", "13", "--no-progress"]) == 0
+    assert train_main(["--resume", str(part), "--iterations", "16", "--no-progress"]) == 0
     assert phases(part) == phases(full)
     b = rows(part / "progress.csv")
     for key in ("reward_per_step", "energy_cost_w", "robust_scale", "energy_limit_w", "lambda_energy"):
@@ -55,15 +60,19 @@ def test_hand_made_phases_are_single_runs_and_a_pipeline_refuses_phase_flags(tmp
 
 
 def test_gates_of_the_phases():
-    p = Pipeline(walk_hold_iterations=2, min_time_between_falls_s=20.0, track_min_iterations=2, robust_hold_iterations=2)
-    row = lambda **kw: {"curriculum_weight": 0.0, "fall_rate": 0.0, "speed_ratio": 1.0, "robust_scale": 0.5, **kw}
+    p = Pipeline(walk_hold_iterations=2, min_time_between_falls_s=20.0, track_min_iterations=2, energy_ramp_iterations=2)
+    row = lambda **kw: {"curriculum_weight": 0.0, "fall_rate": 0.0, "speed_ratio": 1.0, "robust_scale": 0.5,
+                        "energy_cost_w": 3.9, "energy_limit_w": 3.75, **kw}
     assert not gate_passed("walk", [row(curriculum_weight=0.1), row()], p, 0.01)
     assert gate_passed("walk", [row(curriculum_weight=0.1), row(), row()], p, 0.01)
     assert not gate_passed("walk", [row(), row(fall_rate=0.01)], p, 0.01)  # a fall per second on average
     assert not gate_passed("track", [row(), row(speed_ratio=1.5)], p, 0.01)
     assert gate_passed("track", [row(speed_ratio=1.05), row(speed_ratio=0.97)], p, 0.01)
-    assert not gate_passed("robust", [row(robust_scale=0.4), row()], p, 0.01)
-    assert not gate_passed("energy", [row()] * 100, p, 0.01)  # the last phase runs to the end
+    assert not gate_passed("energy", [row()], p, 0.01)  # the threshold's ramp is not over
+    assert gate_passed("energy", [row(), row()], p, 0.01)  # within 10 % of the threshold
+    assert not gate_passed("energy", [row(), row(energy_cost_w=4.5)], p, 0.01)
+    assert gate_passed("energy", [row(), row(energy_cost_w=9.0)], p, 0.01, constrained=False)  # PPO: the ramp's length
+    assert not gate_passed("robust", [row()] * 100, p, 0.01)  # the last phase runs to the end
 
 
 def test_the_default_command_smoke_runs(tmp_path):

@@ -35,3 +35,15 @@ def test_heading_frame_round_trip_and_direction():
     v = np.array([[1.0, 0.0, 0.5], [1.0, 0.0, 0.0], [0.2, -0.1, 0.0]])
     assert np.allclose(R.from_heading_frame(yaw, R.to_heading_frame(yaw, v)), v)
     assert np.allclose(R.to_heading_frame(yaw[1:2], v[1:2]), [[0.0, -1.0, 0.0]])  # facing +y, world +x is to the right
+
+
+def test_compose_is_the_rotation_a_then_b_in_as_frame():
+    from sim.rotations import compose, quat_from_euler_xyz, rotate
+
+    a = quat_from_euler_xyz([0.0, 0.0, np.pi / 2])  # a quarter turn about z
+    b = quat_from_euler_xyz([0.0, 0.1, 0.0])  # pitch in a's frame: about a's y, the world's -x
+    ab = compose(a, b)
+    v = np.array([[0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(rotate(ab, v), rotate(a[None], rotate(b[None], v)), atol=1e-12)
+    np.testing.assert_allclose(rotate(ab, v)[0], [0.0, np.sin(0.1), np.cos(0.1)], atol=1e-12)
+    np.testing.assert_allclose(compose(np.tile(a, (3, 1)), b), np.tile(ab, (3, 1)), atol=1e-12)

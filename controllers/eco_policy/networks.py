@@ -7,6 +7,8 @@ import math
 import torch
 from torch import nn
 
+from controllers.eco_policy import spec
+
 
 def mlp(inputs: int, hidden: tuple[int, ...], outputs: int) -> nn.Sequential:
     layers, width = [], inputs
@@ -45,19 +47,42 @@ class Normalizer(nn.Module):
         return torch.sub(x, self.mean, out=out).div_(torch.sqrt(self.var + self.eps)).clamp_(-self.clip, self.clip)
 
 
+ESTIMATE_SIZE = 3
+"""Outputs of the velocity estimator the actor reads: the base's heading-frame linear velocity
+(x, y, z) in the critic frame's units (m/s times the lin_vel observation scale)."""
+BIAS_SIZE = 2
+"""Further outputs with ``estimate_imu_bias``: the IMU's roll and pitch error (rad)."""
+
+
 class ActorCritic(nn.Module):
     """Gaussian policy on normalized observations; asymmetric critic(s) on privileged ones.
 
     ``num_cost_critics`` adds value heads for costs (optional; the default estimates cost
-    returns by Monte Carlo, as the paper does)."""
+    returns by Monte Carlo, as the paper does). ``estimator_hidden`` adds a concurrent state
+    estimator (Ji et al., "Concurrent Training of a Control Policy and a State Estimator for
+    Dynamic and Robust Legged Locomotion", RA-L 2022): a network from the normalized stacked
+    observation to the base's linear velocity, learned by regression on the simulator's truth;
+    its estimate, detached, is appended to the actor's input (the actor does not train it).
+    ``estimate_imu_bias``: the estimator also estimates the error of the observed roll and pitch,
+    and the actor reads every frame's attitude with that estimate removed (zero at the start)."""
 
     def __init__(self, num_obs: int, num_critic_obs: int, num_actions: int, actor_hidden=(512, 256, 128),
                  critic_hidden=(768, 256, 128), init_std: float = 1.0, learn_std: bool = True,
-                 num_cost_critics: int = 0):
+                 num_cost_critics: int = 0, estimator_hidden: tuple | None = None, estimate_imu_bias: bool = False):
         super().__init__()
         self.obs_norm = Normalizer(num_obs)
         self.critic_norm = Normalizer(num_critic_obs)
-        self.actor = mlp(num_obs, tuple(actor_hidden), num_actions)
+        self.estimate_imu_bias = bool(estimator_hidden) and estimate_imu_bias
+        outputs = ESTIMATE_SIZE + (BIAS_SIZE if self.estimate_imu_bias else 0)
+        self.estimator = mlp(num_obs, tuple(estimator_hidden), outputs) if estimator_hidden else None
+        if self.estimate_imu_bias:
+            with torch.no_grad():
+                self.estimator[-1].weight[ESTIMATE_SIZE:].zero_()
+                self.estimator[-1].bias[ESTIMATE_SIZE:].zero_()
+            frames = num_obs // spec.OBS_FRAME
+            self.register_buffer("attitude_columns", torch.as_tensor(
+                [f * spec.OBS_FRAME + c for f in range(frames) for c in range(*spec.SLICE_ROLL_PITCH.indices(spec.OBS_FRAME))]))
+        self.actor = mlp(num_obs + (ESTIMATE_SIZE if estimator_hidden else 0), tuple(actor_hidden), num_actions)
         self.critic = mlp(num_critic_obs, tuple(critic_hidden), 1)
         self.cost_critics = nn.ModuleList(mlp(num_critic_obs, tuple(critic_hidden), 1) for _ in range(num_cost_critics))
         self.log_std = nn.Parameter(torch.full((num_actions,), math.log(init_std)), requires_grad=learn_std)
@@ -65,9 +90,39 @@ class ActorCritic(nn.Module):
             self.actor[-1].weight.mul_(0.01)
             self.actor[-1].bias.zero_()
 
+    def actor_input(self, normalized_obs: torch.Tensor) -> torch.Tensor:
+        """The actor's input for normalized observations (..., num_obs): with an estimator, its
+        detached velocity estimate appended (and, with ``estimate_imu_bias``, the attitude of every
+        frame corrected by the estimated IMU error, in the normalizer's units)."""
+        if self.estimator is None:
+            return normalized_obs
+        estimate = self.estimator(normalized_obs).detach()
+        if self.estimate_imu_bias:
+            cols = self.attitude_columns
+            std = torch.sqrt(self.obs_norm.var[cols] + self.obs_norm.eps)
+            bias = estimate[..., ESTIMATE_SIZE:]
+            correction = bias.repeat(*([1] * (bias.dim() - 1)), len(cols) // BIAS_SIZE) / std
+            normalized_obs = normalized_obs.index_add(-1, cols, -correction).clamp(-self.obs_norm.clip, self.obs_norm.clip)
+        return torch.cat([normalized_obs, estimate[..., :ESTIMATE_SIZE]], dim=-1)
+
     def action_mean(self, obs: torch.Tensor) -> torch.Tensor:
         """Deterministic action for raw (unnormalized) observations."""
-        return self.actor(self.obs_norm(obs))
+        return self.actor(self.actor_input(self.obs_norm(obs)))
+
+    def start_from(self, other: "ActorCritic") -> None:
+        """Take ``other``'s actor, observation normalizer and estimator (if both have one). An
+        actor without the estimate's inputs is widened by zero weights on them: the started
+        policy acts exactly as ``other`` until it learns to use the estimate."""
+        self.obs_norm.load_state_dict(other.obs_norm.state_dict())
+        state = other.actor.state_dict()
+        first = self.actor[0].weight
+        if state["0.weight"].shape[1] < first.shape[1]:
+            widened = first.new_zeros(first.shape)
+            widened[:, : state["0.weight"].shape[1]] = state["0.weight"]
+            state = {**state, "0.weight": widened}
+        self.actor.load_state_dict(state)
+        if self.estimator is not None and other.estimator is not None:
+            self.estimator.load_state_dict(other.estimator.state_dict())
 
     def distribution(self, obs: torch.Tensor) -> torch.distributions.Normal:
         mean = self.action_mean(obs)

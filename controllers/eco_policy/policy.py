@@ -53,7 +53,9 @@ def load_checkpoint(path: str | Path) -> tuple[ActorCritic, dict]:
     cfg = blob["config"]
     env, algo = cfg["env"], cfg["algo"]
     policy = ActorCritic(env["obs_frames"] * spec.OBS_FRAME, env["critic_frames"] * spec.CRITIC_FRAME, spec.ACTIONS,
-                         tuple(algo["actor_hidden"]), tuple(algo["critic_hidden"]), algo["init_std"])
+                         tuple(algo["actor_hidden"]), tuple(algo["critic_hidden"]), algo["init_std"],
+                         estimator_hidden=tuple(algo["estimator_hidden"]) if algo.get("velocity_estimator") else None,
+                         estimate_imu_bias=algo.get("estimate_imu_bias", False))
     expected = {"obs": policy.obs_norm.mean.shape[-1], "actions": spec.ACTIONS}
     found = {k: tuple(v.shape) for k, v in blob["policy"].items() if k in ("obs_norm.mean", "log_std")}
     if found.get("obs_norm.mean", (expected["obs"],))[-1] != expected["obs"] or \
@@ -65,7 +67,7 @@ def load_checkpoint(path: str | Path) -> tuple[ActorCritic, dict]:
         missing, unexpected = policy.load_state_dict(blob["policy"], strict=False)
     except RuntimeError as exc:  # shapes that do not match the config
         raise CheckpointError(f"checkpoint {path} does not match its config: {str(exc).splitlines()[-1].strip()}") from None
-    if unexpected or any(k.startswith(("actor.", "obs_norm.")) for k in missing):
+    if unexpected or any(k.startswith(("actor.", "obs_norm.", "estimator.")) for k in missing):
         raise CheckpointError(f"checkpoint {path} does not match its config (missing {missing}, unexpected {unexpected})")
     policy.eval()
     return policy, {**cfg, "reference_scale": float(blob.get("reference_scale", 0.0)),
@@ -179,12 +181,12 @@ class _DeployedPolicy(torch.nn.Module):
 
     def __init__(self, policy: ActorCritic, clip: float):
         super().__init__()
-        self.obs_norm, self.actor = policy.obs_norm, policy.actor
+        self.policy = policy
         self.clip = clip
         self.register_buffer("nominal", torch.as_tensor(NOMINAL_LEG_Q, dtype=torch.float32))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        action = self.actor(self.obs_norm(obs)).clamp(-self.clip, self.clip)
+        action = self.policy.action_mean(obs).clamp(-self.clip, self.clip)
         return self.nominal + spec.ACTION_SCALE * action
 
 

@@ -19,7 +19,6 @@ import functools
 import numpy as np
 import torch
 
-from controllers.eco_policy.training.curriculum import bound_residual
 from sim.robot import LEG_JOINT_KINDS, NOMINAL_LEG_Q
 
 OBS_FRAME = 40
@@ -36,6 +35,22 @@ SLICE_QD = slice(15, 25)
 SLICE_ANG_VEL = slice(25, 28)
 SLICE_LAST_ACTION = slice(28, 38)
 SLICE_ROLL_PITCH = slice(38, 40)
+CRITIC_SLICE_LIN_VEL = slice(OBS_FRAME, OBS_FRAME + 3)
+"""The heading-frame base linear velocity (times OBS_SCALES["lin_vel"]) in a critic frame."""
+
+
+def estimator_targets(obs, critic_obs):
+    """(..., 5) what the state estimator learns, from the newest frames of stacked policy and critic
+    observations: the scaled heading-frame base velocity (3) and the error of the observed roll and
+    pitch (2, rad: the critic frame begins with the clean policy frame)."""
+    newest_obs, newest_critic = obs[..., -OBS_FRAME:], critic_obs[..., -CRITIC_FRAME:]
+    bias = newest_obs[..., SLICE_ROLL_PITCH] - newest_critic[..., SLICE_ROLL_PITCH]
+    velocity = newest_critic[..., CRITIC_SLICE_LIN_VEL]
+    return torch.cat([velocity, bias], -1) if isinstance(obs, torch.Tensor) else np.concatenate([velocity, bias], -1)
+
+
+ESTIMATOR_TARGET_MIRROR_SIGN = (1.0, -1.0, 1.0, -1.0, 1.0)
+"""The estimator targets of a mirrored state: lateral velocity and roll error flip."""
 
 
 def _leg_mirror() -> tuple[np.ndarray, np.ndarray]:
@@ -125,6 +140,17 @@ def reference_amplitude(amplitude=(0.3, -0.6, 0.3)) -> np.ndarray:
     for j, amp in zip(REFERENCE_JOINTS, amplitude):
         out[j] = out[_PER_LEG + j] = amp
     return out
+
+
+def bound_residual(residual_rad: np.ndarray, reference_weight: float, amplitude_rad: np.ndarray,
+                   margin_rad: float) -> np.ndarray:
+    """Clip the policy's residual (..., 10) on the joints the reference drives (amplitude != 0)
+    to +-(margin + (1 - s) |amplitude|) while the reference is on (s > 0); unchanged at s = 0."""
+    if reference_weight <= 0:
+        return residual_rad
+    amp = np.abs(np.asarray(amplitude_rad))
+    bound = np.where(amp > 0, margin_rad + (1.0 - reference_weight) * amp, np.inf)
+    return np.clip(residual_rad, -bound, bound)
 
 
 def joint_targets(actions: np.ndarray, phase: np.ndarray, reference_weight: float, amplitude,

@@ -9,8 +9,10 @@ below the floor. Touchdown ends the step early (after half the swing) or late (t
 keeps descending up to ``max_step_time_s``). The stance foot's centre of pressure is set by
 DCM feedback within the foot's length; the whole-body QP turns CoM, base orientation,
 swing-foot and posture tasks into joint torques. The command reaches the planner through
-an acceleration limit, plus a slow integral correction of the walking speed. Uses
-privileged base state (position, velocity): documented in ``diagnostics``.
+an acceleration limit, plus a slow integral correction of the walking speed. The base
+state (position, velocity) and the foot contacts come from proprioception
+(``controllers.mpc.estimator``: IMU, encoders, the gait schedule); ``privileged_state``
+makes it read the simulator's truth instead (the ``mpc_oracle``), said in ``diagnostics``.
 """
 
 from __future__ import annotations
@@ -21,16 +23,19 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from controllers.mpc.dcm import FootstepPlanner, StepConfig, omega
+from controllers.mpc.estimator import BaseState, EstimatorConfig, LegKinematicsFilter
 from controllers.mpc.latency import CommandHistory, DelayEstimator, contact_rows, mujoco_from_pinocchio, predict_state
 from controllers.mpc.swing import hermite, swing_height
 from controllers.mpc.terrain import GROUND_SAMPLE_TICKS, GroundPlane
 from controllers.wbc.balance import arm_servo_torque, pd_hold_torque, qp_diagnostics
 from controllers.wbc.qp import WbcConfig, WholeBodyQP
 from sim.controller import Observation
-from sim.pinocchio_model import build_pinocchio, q_from_mujoco, v_from_mujoco
+from sim.pinocchio_model import BASE_ANGVEL_V, BASE_LINVEL_V, build_pinocchio, q_from_mujoco, v_from_mujoco
 from sim.robot import NOMINAL_ARM_Q, NOMINAL_LEG_Q, TORQUE_LIMIT_NM, RobotIndex, load_model
 
 RIGHT, LEFT = 0, 1
+TOUCHDOWN_AFTER = 0.5
+"""A touchdown of the swing foot ends the step only after this fraction of the step."""
 
 
 @dataclass(frozen=True)
@@ -111,6 +116,21 @@ class MpcConfig:
     predicted_touch_margin_m: float = 0.001
     """With a delay, a point off the floor counts as touching (touchdown) when its predicted
     height is within this of the touching points' observed height [m] (``predicts_touchdown``)."""
+
+    privileged_state: bool = False
+    """Read the simulator's true base pose, velocity and foot contacts (``Observation.privileged``:
+    the oracle) instead of estimating them from the IMU, the encoders and the gait schedule."""
+    estimator: EstimatorConfig = EstimatorConfig()
+    """The state estimator's noise model and touchdown test (unused with ``privileged_state``)."""
+    estimator_delay_skip_s: float = 0.05
+    """With the estimator, the loop-delay estimate ignores this first part of the standing phase [s]:
+    the robot settles onto its feet (the joint noise of a trial's start leaves it on one heel),
+    and the leg kinematics misread its velocity (0.07 m/s): read as 8 ms of delay in the nominal
+    condition, 1 ms under 20 ms (without the skip; with it 0, and 18 ms under 20 ms)."""
+    estimator_model_accel: bool = False
+    """Give the estimator the base acceleration of the last whole-body QP solution as its
+    prediction's input (else: a constant-velocity prediction). ``mpc`` at 0.15 m/s, 6 s: velocity
+    error 1.2 instead of 1.6 cm/s RMS, but 9.7 instead of 9.0 W (the oracle: 8.7 W); off."""
 
     def __post_init__(self):
         if self.loop_delay_s is not None and self.loop_delay_s < 0:
@@ -207,6 +227,16 @@ class MpcController:
         self.delay_estimator = None if cfg.loop_delay_s is not None else DelayEstimator(
             self.robot, self.leg_v, self.mj.dof_damping, candidates)
         self._t0_s = obs.t_s
+        self.estimator = None if cfg.privileged_state else LegKinematicsFilter(
+            self.robot, self.index, self.mj.nq, self.mj.nv, self.mj.geom_size[self.index.foot_geoms, 0], cfg.estimator)
+        self.estimate: BaseState | None = None
+        """The estimator's state of the last tick, before any delay prediction (None: oracle)."""
+        self._stance_points = np.ones(4, dtype=bool)
+        """The gait schedule's stance points of the last tick (the estimator's contact prior)."""
+        self._landing_points = np.zeros(4, dtype=bool)
+        """The swing points whose touchdown the gait accepted at the last tick (past half the step)."""
+        if self.estimator is not None:
+            self.estimator.reset(obs.t_s, obs.q, obs.base_quat_wxyz)
         self._update(obs)
         self.state = WalkingState(t0_s=obs.t_s, z_com_m=self.qp.com[2],
                                   yaw_des_rad=math.atan2(self.qp.R_base[1, 0], self.qp.R_base[0, 0]), stance=LEFT)
@@ -218,10 +248,13 @@ class MpcController:
     def _update(self, obs: Observation):
         """The state the next torques will act on: the observed one, predicted over the loop
         delay when there is one (``loop_delay``); ``q_leg`` / ``qd_leg`` follow it."""
-        priv = obs.privileged
-        self.qpos, self.qvel = priv.qpos, priv.qvel
-        self.q, self.v = q_from_mujoco(priv.qpos), v_from_mujoco(priv.qpos, priv.qvel)
-        self.contact = priv.foot_contact  # (4,) toe_r, heel_r, toe_l, heel_l
+        if self.estimator is None:
+            priv = obs.privileged
+            self.qpos, self.qvel, self.contact = priv.qpos, priv.qvel, priv.foot_contact  # contact: (4,) toe_r, heel_r, toe_l, heel_l
+        else:
+            self.estimate = self._estimate(obs)
+            self.qpos, self.qvel, self.contact = self.estimate.qpos, self.estimate.qvel, self.estimate.contact
+        self.q, self.v = q_from_mujoco(self.qpos), v_from_mujoco(self.qpos, self.qvel)
         self.q_leg, self.qd_leg = obs.q, obs.qd
         delay = self.loop_delay(obs)
         self.damping_scale = 1.0 / (1.0 + delay / self.cfg.delay_damping_s)
@@ -230,6 +263,29 @@ class MpcController:
         if delay > 0:
             self._predict(obs.t_s, delay)
 
+    def _estimate(self, obs: Observation) -> BaseState:
+        """The estimator's update from this tick's IMU and encoders, with the gait schedule of the
+        last tick (stance and landing points) and the ground under each point: the stance points'
+        height and the ground plane's slope from there (as the swing foot's landing height)."""
+        est = self.estimator
+        ground, stance = getattr(self, "ground", None), self._stance_points  # no ground yet at reset
+        ground_z = None
+        if ground is not None and stance.any():
+            bottom = est.points_m[stance] - np.c_[np.zeros((stance.sum(), 2)), est.radius_m[stance]]
+            ground_z = bottom[:, 2].mean() + (est.points_m[:, :2] - bottom[:, :2].mean(axis=0)) @ ground.gradient
+        accel = None
+        sol = self.last_solution
+        if self.cfg.estimator_model_accel and sol is not None and sol.ok:
+            R, v_b = self.qp.R_base, self.v[BASE_LINVEL_V]
+            accel = R @ (sol.qdd[BASE_LINVEL_V] + np.cross(self.v[BASE_ANGVEL_V], v_b))  # classical acceleration of the base origin, world
+        return est.update(obs.t_s, obs.q, obs.qd, obs.base_quat_wxyz, obs.base_gyro, stance, self._landing_points,
+                          ground_z, accel)
+
+    def state_estimate(self) -> BaseState | None:
+        """What the controller believes of the base this tick (None: it reads the truth); the
+        harness records its error against the simulator."""
+        return self.estimate
+
     def loop_delay(self, obs: Observation) -> float:
         """The delay predicted over at this tick [s]: ``MpcConfig.loop_delay_s``, or the running
         estimate (fed while standing before the first step, then fixed)."""
@@ -237,7 +293,8 @@ class MpcController:
         if est is None:
             return cfg.loop_delay_s
         standing = obs.t_s - self._t0_s
-        if standing < cfg.stand_before_s:
+        skip = 0.0 if self.estimator is None else cfg.estimator_delay_skip_s
+        if skip <= standing < cfg.stand_before_s:
             tau_ext = arm_servo_torque(self.mj, self.index, self.qpos, self.qvel, self.arm_ctrl)
             est.observe(obs.t_s, self.q, self.v, self.contact, tau_ext, self.commands)
         return est.estimate_s if standing >= cfg.delay_min_data_s else 0.0
@@ -288,6 +345,8 @@ class MpcController:
             limit = np.array([cfg.max_accel_mps2, cfg.max_accel_mps2, cfg.max_yaw_accel_radps2]) * self.control_period_s
             self.state.command += np.clip(np.asarray(obs.command, float) - self.state.command, -limit, limit)
         stance_pts, tasks, elapsed = self._gait(t)
+        self._stance_points = stance_pts
+        self._landing_points = ~stance_pts & (elapsed is not None and elapsed > TOUCHDOWN_AFTER * self.state.step_duration_s)
         tasks += self._balance_tasks(t, elapsed, stance_pts)
         yaw_rate = float(self.state.command[2])
         self.state.yaw_des_rad += yaw_rate * self.control_period_s
@@ -325,7 +384,7 @@ class MpcController:
         elapsed = t - self.state.step_start_s
         T = self.state.step_duration_s
         touching = self.contact[list(self.foot_points(swing))].any()
-        if (touching and elapsed > 0.5 * T) or elapsed > cfg.max_step_time_s:
+        if (touching and elapsed > TOUCHDOWN_AFTER * T) or elapsed > cfg.max_step_time_s:
             if elapsed < T:
                 self.state.stats["early_touchdowns"] += 1
             elif elapsed > T + 0.02:
@@ -484,6 +543,6 @@ class MpcController:
         st = self.state.stats
         return {**qp_diagnostics(st["solves"], st["failures"], st["solve_time_s"]),
                 **{k: st[k] for k in ("plan_failures", "steps", "early_touchdowns", "late_touchdowns", "shortened_steps")},
-                "uses_privileged_state": True,
+                "uses_privileged_state": self.cfg.privileged_state,
                 **dict(zip(("ground_pitch_deg", "ground_roll_deg"), np.degrees(np.arctan(self.ground.gradient)).tolist())),
                 "loop_delay_s": self.cfg.loop_delay_s if self.delay_estimator is None else self.delay_estimator.estimate_s}

@@ -1,5 +1,6 @@
 """Named variants of the model-based walkers for experiments (``package.module:Factory`` in
-the comparison, the push sweep and the robustness grid).
+the comparison, the push sweep and the robustness grid). The oracles are registered by name:
+``mpc_oracle`` and ``centroidal_mpc_oracle`` read the simulator's truth instead of estimating it.
 
 Told the floor's friction (by default both assume the model's floor, 1.0, with cones at
 mu = 0.5 x 1.0; these set ``MpcConfig.floor_friction``):
@@ -28,6 +29,22 @@ LOW_FRICTION_GAIT = {"step_width_m": 0.10, "stand_before_s": 1.0, "stand_com_kp"
 instead of 15 (the LIPM's lateral CoM acceleration w^2 (c - p) is bounded by the half-width:
 5 cm x 25 / s^2 = 1.3 m/s^2, a force ratio of 0.13), a slower weight shift before the first
 step, and pyramids at 0.65 of the floor (their corners, mu sqrt 2, still inside its cone)."""
+
+
+def mpc_oracle(**overrides) -> MpcController:
+    """``mpc`` on the simulator's true base state and contacts (``Observation.privileged``), not
+    its estimator: the upper bound the estimator is measured against (``docs/mpc.md``)."""
+    controller = MpcController(privileged_state=True, **overrides)
+    controller.name = "mpc_oracle"
+    return controller
+
+
+def centroidal_mpc_oracle(**overrides) -> CentroidalMpcController:
+    """``centroidal_mpc`` on the simulator's true base state and contacts."""
+    walking = replace(overrides.pop("walking", MpcConfig()), privileged_state=True)
+    controller = CentroidalMpcController(walking=walking, **overrides)
+    controller.name = "centroidal_mpc_oracle"
+    return controller
 
 
 def mpc_on_0_3() -> MpcController:

@@ -95,4 +95,5 @@ class WbcBalanceController:
         return np.clip(sol.tau[self.leg_v - 6], -TORQUE_LIMIT_NM, TORQUE_LIMIT_NM)
 
     def diagnostics(self) -> dict:
-        return qp_diagnostics(self.stats["solves"], self.stats["failures"], self.stats["solve_time_s"])
+        return {**qp_diagnostics(self.stats["solves"], self.stats["failures"], self.stats["solve_time_s"]),
+                "uses_privileged_state": True}

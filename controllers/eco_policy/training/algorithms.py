@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import torch
 
+from controllers.eco_policy.spec import ESTIMATOR_TARGET_MIRROR_SIGN
+
 ALGORITHMS = ("ppo", "eco", "p3o", "ipo", "crpo")
 PRECISIONS = ("fp32", "bf16")
 MULTIPLIER_RULES = ("adam", "pid")
@@ -157,6 +159,21 @@ class AlgoConfig:
     """Actor hidden layer sizes (the recipe's; the paper's 512-256-128)."""
     critic_hidden: tuple = (512, 256, 128)
     """Critic hidden layer sizes (the recipe's; the paper's 768-256-128)."""
+    velocity_estimator: bool = True
+    """A concurrent velocity estimator (``ActorCritic``): the actor sees its estimate of the base's
+    linear velocity, learned from the stacked observation by regression in the same update. A/B on
+    route c of docs/lean_robust.md (docs/velocity_estimator.md): with it the speed held at 0.97-1.11 x
+    the command up to r = 0.46, without it 1.18-1.39 x, at 0.3-0.6 W less."""
+    estimator_hidden: tuple = (256, 128)
+    """Hidden layer sizes of the estimator."""
+    estimator_coef: float = 1.0
+    """Weight of the estimator's regression loss (mean squared error in the critic frame's units)."""
+    estimate_imu_bias: bool = True
+    """The estimator also estimates the error of the observed roll and pitch (the IMU's bias and
+    noise), and the actor reads the attitude with that estimate removed. A/B under a +-0.05 rad bias
+    from eco/v0.40 (docs/velocity_estimator.md): after the 20 warm-up iterations alone, with the
+    actor unchanged, a 0.05 rad pitch bias moved the speed by +0.05 / -0.03 m/s instead of +0.20 /
+    -0.18 m/s; the velocity estimate alone did not change the bias response in 30 actor iterations."""
     precision: str = "fp32"
     """Arithmetic of the update's actor and critic passes (forward and backward): fp32, or bf16
     (autocast; master weights, normalizers, advantages, losses and the optimizer stay fp32).
@@ -221,6 +238,7 @@ class Batch:
     cost_advantages: torch.Tensor  # (B,) energy
     cost_values: torch.Tensor | None = None  # (B,) with a cost critic
     cost_returns: torch.Tensor | None = None
+    estimator_target: torch.Tensor | None = None  # (B, 5) spec.estimator_targets: true velocity, IMU attitude error
 
 
 class ConstrainedPPO:
@@ -339,6 +357,19 @@ class ConstrainedPPO:
         with torch.autocast("cpu", dtype=torch.bfloat16):
             return net(x).float()
 
+    def estimator_loss(self, normalized_obs: torch.Tensor, target: torch.Tensor,
+                       mirrored_obs: torch.Tensor | None = None) -> torch.Tensor:
+        """Mean squared error of the estimate (``target``: spec.estimator_targets, as many as the
+        estimator has outputs); with the mirror images of the states, also on them against the
+        mirrored targets."""
+        estimate = self._forward(self.policy.estimator, normalized_obs)
+        target = target[..., : estimate.shape[-1]]
+        loss = ((estimate - target) ** 2).sum(-1).mean()
+        if mirrored_obs is not None:
+            flip = target.new_tensor(ESTIMATOR_TARGET_MIRROR_SIGN[: estimate.shape[-1]])
+            loss = 0.5 * (loss + ((self._forward(self.policy.estimator, mirrored_obs) - target * flip) ** 2).sum(-1).mean())
+        return loss
+
     def update(self, batch: Batch, energy_cost_w: float, mirror_cost: float, generator=None, actor_frozen: bool = False,
                bc_reference=None, bc_weight: float = 0.0) -> dict:
         """Run the epochs of minibatch updates; ``energy_cost_w`` / ``mirror_cost`` are this
@@ -368,8 +399,12 @@ class ConstrainedPPO:
                 self.policy.obs_norm(self.mirror_obs(batch.obs), out=actor_in[1])
             else:
                 actor_in = self.policy.obs_norm(batch.obs)
+            normalized = actor_in
+            actor_in = self.policy.actor_input(normalized)
             critic_in = self.policy.critic_norm(batch.critic_obs)
-        stats = {k: 0.0 for k in ("loss_policy", "loss_value", "entropy", "approx_kl", "clip_fraction", "mirror_loss")}
+        estimating = self.policy.estimator is not None
+        stats = {k: 0.0 for k in ("loss_policy", "loss_value", "entropy", "approx_kl", "clip_fraction", "mirror_loss",
+                                  "loss_estimator")}
         updates = 0
         for _ in range(cfg.num_epochs):
             perm = torch.randperm(size, generator=generator)
@@ -409,6 +444,11 @@ class ConstrainedPPO:
                     loss_v = loss_v + ((cost_value - batch.cost_returns[i]) ** 2).mean()
                 entropy = dist.entropy().sum(-1).mean()
                 loss = loss_pi + cfg.value_coef * loss_v - (0.0 if actor_frozen else cfg.entropy_coef) * entropy
+                if estimating:
+                    loss_est = self.estimator_loss(normalized[0, i] if mirrored else normalized[i],
+                                                   batch.estimator_target[i], normalized[1, i] if mirrored else None)
+                    loss = loss + cfg.estimator_coef * loss_est
+                    stats["loss_estimator"] += loss_est.item()
 
                 self.optimizer.zero_grad()
                 loss.backward()

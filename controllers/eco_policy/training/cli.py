@@ -192,7 +192,7 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument("--algo", choices=ALGORITHMS, default="eco",
                      help="ppo (energy penalty), eco (PPO-Lagrangian), p3o, ipo or crpo")
     run.add_argument("--recipe", choices=("pipeline", "single"), default=None,
-                     help="pipeline: every phase in one run (walk with training wheels -> track -> robust -> energy, "
+                     help="pipeline: every phase in one run (walk with training wheels -> track -> energy -> robust, "
                           "each entered by a measured gate, see --pipeline.*); single: one phase as the flags configure "
                           "it (default: pipeline from scratch, single with any of --init-from, --robust, --energy-*, "
                           "--speed, --speed-range, --no-curriculum, --start-weight)")
@@ -209,7 +209,7 @@ def make_parser() -> argparse.ArgumentParser:
                         "the constraint is on the mean power: b1 / 24 s (60 J = 2.5 W)")
     cmd.add_argument("--energy-model", choices=ENERGY_MODELS, default=None,
                    help="what the energy constraint measures: mechanical (the paper's sum |tau qd|) or electrical "
-                        "(the battery: sum max(tau qd + R/k_t^2 tau^2, 0), BEAR actuator constants); the threshold is "
+                        "(the battery: sum max(tau qd + R/k_t^2 tau^2, 0) per motor, BEAR actuator constants); the threshold is "
                         f"in the same units (default {EnvConfig.energy_model}; fixed at --resume)")
     cmd.add_argument("--energy-coef", type=float, default=None,
                    help=f"PPO baseline: energy penalty mu_e (reward -mu_e * W; default {DEFAULT_ENERGY_COEF:g}; "

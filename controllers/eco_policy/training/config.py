@@ -55,24 +55,26 @@ class Pipeline:
     terrain_slope_deg: float = 4.0
     """Terrain: each episode's floor plane is pitched and rolled by up to this (deg) at r =
     robust_max_scale (the ramp scales it like the randomization; 0: level floor only)."""
-    robust_hold_iterations: int = 20
-    """robust ends after this many iterations at r = robust_max_scale ..."""
-    robust_max_iterations: int = 300
-    """... or at this many."""
     energy_threshold_j: float = 90.0
     """ECO's final energy threshold (J per episode). At r = 0.5 with the paper's disturbances, 80 J
     was out of reach of the lean gait (3.7-3.9 W against 3.33 W) and it ran away once lambda passed
     ~0.8; at 90 J it held within 4 % (docs/lean_robust.md)."""
     lambda_max: float = 1.0
-    """Cap of ECO's multipliers in the energy phase (the runaways began at lambda_energy 0.8-1.5)."""
+    """Cap of ECO's multipliers from the energy phase on (the runaways began at lambda_energy 0.8-1.5)."""
     energy_ramp_iterations: int = 200
-    """Iterations over which the threshold moves from the gait's energy to the final one."""
+    """Iterations over which the threshold moves from the gait's energy to the final one (PPO: the
+    energy phase's length)."""
+    energy_tolerance: float = 0.1
+    """energy ends once the ramp is over and the training energy of the last 10 iterations is within
+    this fraction above the final threshold ..."""
+    energy_max_iterations: int = 400
+    """... or at this many iterations."""
     ppo_energy_coef: float = 0.1
     """PPO's energy penalty in the energy phase (reward -coef * W)."""
 
     def max_iterations(self, phase: str) -> float:
         return {"walk": self.walk_max_iterations, "track": self.track_max_iterations,
-                "robust": self.robust_max_iterations, "energy": math.inf}[phase]
+                "energy": self.energy_max_iterations, "robust": math.inf}[phase]
 
 
 @dataclass(frozen=True)
@@ -121,7 +123,7 @@ class TrainConfig:
     """(start_w, end_w, from_iteration, to_iteration): the energy threshold moves linearly from
     start to end between the two iterations; () = algo.energy_limit_w throughout."""
     recipe: str = "single"
-    """"pipeline": the phases walk -> track -> robust -> energy in one run, each entered by its
+    """"pipeline": the phases walk -> track -> energy -> robust in one run, each entered by its
     gate (pipeline.py); "single": one phase, as configured."""
     pipeline: Pipeline = field(default_factory=Pipeline)
     """Gates and settings of the pipeline's phases."""
@@ -168,7 +170,9 @@ def config_from_dict(d: dict) -> TrainConfig:
     pipeline = Pipeline(**tuples(d["pipeline"])) if "pipeline" in d else Pipeline()
     nested = ("env", "algo", "curriculum", "robust_ramp", "pipeline")
     rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in nested}
-    return TrainConfig(env=EnvConfig(**env), algo=AlgoConfig(**tuples(d["algo"])), curriculum=curriculum,
+    # runs written before the state estimator existed trained without it
+    algo = AlgoConfig(**{"velocity_estimator": False, "estimate_imu_bias": False, **tuples(d["algo"])})
+    return TrainConfig(env=EnvConfig(**env), algo=algo, curriculum=curriculum,
                        robust_ramp=ramp, pipeline=pipeline, **rest)
 
 

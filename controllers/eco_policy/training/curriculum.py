@@ -110,17 +110,6 @@ def assist_wrench(tilt_axis_xy: np.ndarray, ang_vel_world_xy: np.ndarray, vel_er
     return force, torque
 
 
-def bound_residual(residual_rad: np.ndarray, reference_weight: float, amplitude_rad: np.ndarray,
-                   margin_rad: float) -> np.ndarray:
-    """Clip the policy's residual (..., 10) on the joints the reference drives (amplitude != 0)
-    to +-(margin + (1 - s) |amplitude|) while the reference is on (s > 0); unchanged at s = 0."""
-    if reference_weight <= 0:
-        return residual_rad
-    amp = np.abs(np.asarray(amplitude_rad))
-    bound = np.where(amp > 0, margin_rad + (1.0 - reference_weight) * amp, np.inf)
-    return np.clip(residual_rad, -bound, bound)
-
-
 @dataclass(frozen=True)
 class RobustRamp:
     """Performance-gated ramp of the robustness phase: the domain randomization ranges (about the

@@ -104,8 +104,8 @@ class EnvConfig:
     fall: FallCriteria = field(default_factory=FallCriteria)
     energy_model: str = "mechanical"
     """What the energy cost (the constraint's, and training's logged energy) measures: "mechanical",
-    the paper's sum |tau qd|; or "electrical", sum max(tau qd + R / k_t^2 tau^2, 0) per joint (the
-    battery's power without regeneration, sim/actuator.py). The reward's energy term stays mechanical."""
+    the paper's sum |tau qd|; or "electrical", sum max(tau_m qd_m + R / k_t^2 tau_m^2, 0) per motor through
+    BRUCE's transmission (the battery's power without regeneration, sim/actuator.py). The reward's energy term stays mechanical."""
     nthread: int = 2
     """Threads of MuJoCo's batched rollout (the trainer also gives torch this many)."""
     spread_episode_starts: bool = True
@@ -424,8 +424,11 @@ class BruceVecEnv:
         timeout_critic_obs = self._terminal_critic_obs(np.flatnonzero(timed_out))
         self._reset_envs(done_ids)
         obs, critic_obs = self._observe(np.arange(n), fill_history=False, reset_ids=done_ids)
+        settled = self.episode_step * cfg.policy_dt_s >= 2.0 * cfg.gait_cycle_s  # the gait-cycle mean has filled
         info = {"terms": {k: float(v.mean()) for k, v in terms.items()},
                 "vx_mps": float(ctx["vel_heading"][:, 0].mean()), "command_vx_mps": float(ctx["cmd"][:, 0].mean()),
+                "vx_abs_error_mps": float(np.abs(ctx["mean_vel_xy"][settled, 0] - ctx["cmd"][settled, 0]).sum()),
+                "settled": int(settled.sum()),
                 "fall_low": float(low.mean()), "fall_tilt": float(tilted.mean()), "fall_contact": float(touching.mean()),
                 "timeout_critic_obs": timeout_critic_obs}
         return obs, critic_obs, reward.astype(np.float32), energy_cost, fallen, timed_out, info

@@ -1,4 +1,4 @@
-"""The whole recipe in one run: walk -> track -> robust -> energy, each phase entered by a gate.
+"""The whole recipe in one run: walk -> track -> energy -> robust, each phase entered by a gate.
 
 1. **walk**: from scratch with the training wheels (the curriculum of ``curriculum.py``), the
    recipe's 1024 x 24 rollout, wide speed commands and a slack energy threshold (a binding
@@ -6,12 +6,17 @@
    for ``walk_hold_iterations`` and the robots fall less than once per ``min_time_between_falls_s``.
 2. **track**: the walker-start rollout (102 x 240, GAE lambda 1), the commands of the energy
    phase and the gait-cycle speed term: ends when the speed is on the command.
-3. **robust**: domain randomization, observation noise, pushes and velocity impulses and sloped
+3. **energy**: at nominal physics, ECO's threshold moves from the gait's own training energy
+   (measured at the phase's start: no cliff) to ``energy_threshold_j``, with the PID multiplier;
+   PPO's penalty is ``ppo_energy_coef``. Ends once the ramp is over and the energy is within
+   ``energy_tolerance`` of the threshold (PPO: after the ramp's iterations). Energy comes before
+   robustness: under the randomization at r = 0.4-0.5 the descent did not move from 11-12 W
+   (eco/v0.30) in 130 iterations, and a gait trained robust first sat at 35 W; at nominal physics
+   the same rule took eco/v0.30 from 9.2 W to 2.5 W in 170 iterations (eco/v0.40).
+4. **robust**: domain randomization, observation noise, pushes and velocity impulses and sloped
    floors (``terrain_slope_deg``), ramped by the gated robustness ramp up to
-   ``robust_max_scale``; ends once r has stayed there.
-4. **energy**: ECO's threshold moves from the gait's own training energy (measured at the
-   phase's start: no cliff) to ``energy_threshold_j``, with the PID multiplier; PPO's penalty
-   rises to ``ppo_energy_coef``. Runs to the end of the run.
+   ``robust_max_scale``, with the energy constraint in force throughout (the multipliers move
+   during the ramp). Runs to the end of the run.
 
 Every phase change is appended to phases.json (phase, reason, iteration, what was measured);
 config.json is the current phase's configuration, so ``--resume`` continues the phase it was
@@ -32,7 +37,7 @@ from controllers.eco_policy.training.config import Pipeline, WalkerStart, robust
 from controllers.eco_policy.training.curves import read_progress
 from controllers.eco_policy.training.trainer import Trainer
 
-PHASES = ("walk", "track", "robust", "energy")
+PHASES = ("walk", "track", "energy", "robust")
 """The phases in their order (Pipeline: their gates and settings)."""
 
 
@@ -41,8 +46,9 @@ def recent_time_between_falls_s(rows: list[dict], policy_dt_s: float, last: int 
     return policy_dt_s / rate if rate > 0 else math.inf
 
 
-def gate_passed(phase: str, rows: list[dict], p: Pipeline, policy_dt_s: float) -> bool:
-    """The phase's own gate over its rows so far (one progress row per iteration)."""
+def gate_passed(phase: str, rows: list[dict], p: Pipeline, policy_dt_s: float, constrained: bool = True) -> bool:
+    """The phase's own gate over its rows so far (one progress row per iteration); ``constrained``:
+    the energy is a constraint with a threshold (ECO), not a penalty (PPO)."""
     steady = recent_time_between_falls_s(rows, policy_dt_s) >= p.min_time_between_falls_s
     if phase == "walk":
         k = p.walk_hold_iterations
@@ -50,9 +56,13 @@ def gate_passed(phase: str, rows: list[dict], p: Pipeline, policy_dt_s: float) -
     if phase == "track":
         ratio = float(np.mean([r["speed_ratio"] for r in rows[-10:]])) if rows else math.nan
         return len(rows) >= p.track_min_iterations and abs(ratio - 1.0) <= p.track_speed_tolerance and steady
-    if phase == "robust":
-        k = p.robust_hold_iterations
-        return len(rows) >= k and all(r["robust_scale"] >= p.robust_max_scale - 1e-9 for r in rows[-k:])
+    if phase == "energy":
+        if len(rows) < p.energy_ramp_iterations or not steady:
+            return False
+        if not constrained:
+            return True
+        energy = float(np.mean([r["energy_cost_w"] for r in rows[-10:]]))
+        return energy <= (1.0 + p.energy_tolerance) * rows[-1]["energy_limit_w"]
     return False
 
 
@@ -65,6 +75,16 @@ def next_phase_config(cfg, phase: str, rows: list[dict]):
                                   reward_scales_override=tuple(scales.items()))
         algo = dataclasses.replace(algo, lam=WalkerStart.lam, standardize_cost_advantages=True)
         return dataclasses.replace(cfg, env=env, algo=algo, steps_per_env=p.walker_steps_per_env)
+    if phase == "energy":
+        if algo.algo == "ppo":
+            scales = dict(env.reward_scales_override, energy=-p.ppo_energy_coef)
+            return dataclasses.replace(cfg, env=dataclasses.replace(env, reward_scales_override=tuple(scales.items())))
+        episode_s, first = env.episode_length_s, int(rows[-1]["iteration"]) if rows else 0
+        end_w = p.energy_threshold_j / episode_s
+        start_w = max(float(np.mean([r["energy_cost_w"] for r in rows[-10:]])) if rows else end_w, end_w)
+        algo = dataclasses.replace(algo, multiplier_rule="pid", energy_limit_w=end_w, lambda_max=p.lambda_max)
+        return dataclasses.replace(cfg, algo=algo,
+                                   energy_limit_schedule=(start_w, end_w, first, first + p.energy_ramp_iterations))
     if phase == "robust":
         env = robust_env(env, True)
         slope = (-p.terrain_slope_deg / p.robust_max_scale, p.terrain_slope_deg / p.robust_max_scale) \
@@ -73,20 +93,8 @@ def next_phase_config(cfg, phase: str, rows: list[dict]):
             env.perturbations, push_force_n=p.push_force_n, push_duration_s=p.push_duration_s),
             randomization=dataclasses.replace(env.randomization, slope_deg=slope, side_slope_deg=slope))
         ramp = dataclasses.replace(cfg.robust_ramp, start_scale=0.0, step=p.robust_step, max_scale=p.robust_max_scale,
-                                   hold_multipliers=True)
+                                   hold_multipliers=False)
         return dataclasses.replace(cfg, env=env, robust_ramp=ramp)
-    if phase == "energy":
-        ramp = dataclasses.replace(cfg.robust_ramp, step=0.0, hold_multipliers=False)  # r stays where it is
-        if algo.algo == "ppo":
-            scales = dict(env.reward_scales_override, energy=-p.ppo_energy_coef)
-            return dataclasses.replace(cfg, robust_ramp=ramp,
-                                       env=dataclasses.replace(env, reward_scales_override=tuple(scales.items())))
-        episode_s, first = env.episode_length_s, int(rows[-1]["iteration"]) if rows else 0
-        end_w = p.energy_threshold_j / episode_s
-        start_w = max(float(np.mean([r["energy_cost_w"] for r in rows[-10:]])) if rows else end_w, end_w)
-        algo = dataclasses.replace(algo, multiplier_rule="pid", energy_limit_w=end_w, lambda_max=p.lambda_max)
-        return dataclasses.replace(cfg, algo=algo, robust_ramp=ramp,
-                                   energy_limit_schedule=(start_w, end_w, first, first + p.energy_ramp_iterations))
     raise ValueError(f"unknown phase {phase!r}")
 
 
@@ -117,16 +125,16 @@ def run(cfg, out: Path, resume: bool, progress: bool = True):
     try:
         while True:
             limit = first + cfg.pipeline.max_iterations(phase)
-            dt = trainer.cfg.env.policy_dt_s
+            dt, constrained = trainer.cfg.env.policy_dt_s, cfg.algo.algo != "ppo"
 
             def stop(row, phase=phase):
                 rows.append(row)
-                return gate_passed(phase, rows, cfg.pipeline, dt) or row["iteration"] >= limit
+                return gate_passed(phase, rows, cfg.pipeline, dt, constrained) or row["iteration"] >= limit
 
             trainer.train(progress=progress, stop=stop, bar=bar)
             if trainer.iteration >= cfg.iterations or phase == PHASES[-1]:
                 return trainer
-            reason = "gate" if gate_passed(phase, rows, cfg.pipeline, dt) else "max iterations"
+            reason = "gate" if gate_passed(phase, rows, cfg.pipeline, dt, constrained) else "max iterations"
             measured = {"speed_ratio": float(np.mean([r["speed_ratio"] for r in rows[-10:]])),
                         "energy_cost_w": float(np.mean([r["energy_cost_w"] for r in rows[-10:]])),
                         "time_between_falls_s": recent_time_between_falls_s(rows, dt)}

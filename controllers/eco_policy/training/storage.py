@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import torch
 
+from controllers.eco_policy.spec import estimator_targets
 from controllers.eco_policy.training.algorithms import (
     AlgoConfig, Batch, advantage_value_share, gae, monte_carlo_cost_advantages,
 )
@@ -48,6 +49,7 @@ class RolloutStorage:
         else:  # Monte Carlo cost returns (paper), truncated at the rollout's end, per-step baseline
             cadv, cret = monte_carlo_cost_advantages(self.costs, self.dones, algo.cost_gamma), None
         flat = lambda x: x.reshape(steps * envs, *x.shape[2:])
-        return Batch(flat(self.obs), flat(self.critic_obs), flat(self.actions), flat(self.log_prob), flat(self.values),
+        obs, critic_obs = flat(self.obs), flat(self.critic_obs)
+        return Batch(obs, critic_obs, flat(self.actions), flat(self.log_prob), flat(self.values),
                      flat(ret), flat(adv), flat(cadv), flat(self.cost_values) if algo.cost_critic else None,
-                     flat(cret) if algo.cost_critic else None)
+                     flat(cret) if algo.cost_critic else None, estimator_targets(obs, critic_obs))

@@ -45,7 +45,9 @@ def keep_freed_memory() -> None:
 def make_policy(cfg: TrainConfig, num_obs: int, num_critic_obs: int) -> ActorCritic:
     a = cfg.algo
     return ActorCritic(num_obs, num_critic_obs, spec.ACTIONS, a.actor_hidden, a.critic_hidden, a.init_std, a.learn_std,
-                       num_cost_critics=1 if a.cost_critic else 0)
+                       num_cost_critics=1 if a.cost_critic else 0,
+                       estimator_hidden=a.estimator_hidden if a.velocity_estimator else None,
+                       estimate_imu_bias=a.estimate_imu_bias)
 
 
 class Trainer:
@@ -54,9 +56,9 @@ class Trainer:
     CSV_FIELDS = ("iteration", "env_steps", "wall_s", "steps_per_s", "reward_per_step", "episode_reward",
                   "episode_length_s", "energy_cost_w", "mirror_cost", "lambda_energy", "lambda_mirror",
                   "energy_limit_w", "bc_weight", "actor_frozen", "curriculum_weight", "assist_scale",
-                  "reference_scale", "robust_scale", "perturbation_scale", "gate_open", "speed_ratio", "time_between_falls_s", "fall_rate",
+                  "reference_scale", "robust_scale", "perturbation_scale", "gate_open", "speed_ratio", "speed_abs_error_ratio", "time_between_falls_s", "fall_rate",
                   "approx_kl", "clip_fraction", "explained_variance", "advantage_value_share", "entropy", "learning_rate",
-                  "loss_value", "action_std",
+                  "loss_value", "action_std", "estimator_vx_error_mps", "estimator_pitch_error_rad",
                   "time_physics_s", "time_env_s", "time_inference_s", "time_update_s")
 
     def __init__(self, cfg: TrainConfig, out: Path, resume: bool = False):
@@ -106,8 +108,7 @@ class Trainer:
                                   f"this run's {list(self.cfg.algo.actor_hidden)}; use --actor-hidden "
                                   + " ".join(map(str, start_cfg["algo"]["actor_hidden"])))
         if fresh:
-            self.policy.actor.load_state_dict(start.actor.state_dict())
-            self.policy.obs_norm.load_state_dict(start.obs_norm.state_dict())
+            self.policy.start_from(start)
             if self.cfg.keep_start_std:
                 with torch.no_grad():
                     self.policy.log_std.copy_(start.log_std)
@@ -122,7 +123,8 @@ class Trainer:
         t_steps, n = cfg.steps_per_env, env.num_envs
         store = RolloutStorage.empty(t_steps, n, env.num_obs, env.num_critic_obs, spec.ACTIONS)
         finished_len, finished_ret, falls, terms_sum = [], [], 0, {}
-        vx_sum = command_vx_sum = 0.0
+        vx_sum = command_vx_sum = vx_abs_error_sum = 0.0
+        settled = 0
         inference_s, physics_before, start = 0.0, env.physics_s, time.perf_counter()
         for t in range(t_steps):
             tick = time.perf_counter()
@@ -148,6 +150,8 @@ class Trainer:
             finished_ret.extend(self.ep_return[done])
             vx_sum += info["vx_mps"]
             command_vx_sum += info["command_vx_mps"]
+            vx_abs_error_sum += info["vx_abs_error_mps"]
+            settled += info["settled"]
             self.ep_return[done], self.ep_length[done] = 0.0, 0
             falls += int(fallen.sum())
             # time-out bootstrapping: the episode did not end, the clock did; the value of the state
@@ -175,7 +179,11 @@ class Trainer:
         stats = dict(energy_cost_w=float(store.costs.mean()), reward_per_step=float(store.rewards.mean()),
                      advantage_value_share=store.value_share(cfg.algo, last_values),
                      fall_rate=falls / (t_steps * n), episode_length_s=float(np.mean(finished_len)) if finished_len else math.nan,
-                     episode_reward=float(np.mean(finished_ret)) if finished_ret else math.nan)
+                     episode_reward=float(np.mean(finished_ret)) if finished_ret else math.nan,
+                     # each robot's own speed error (its gait-cycle mean speed against its command), relative to the
+                     # mean command: the speed ratio of the means hides robots too fast and too slow at once
+                     speed_abs_error_ratio=(vx_abs_error_sum / settled) / (command_vx_sum / t_steps)
+                     if settled and command_vx_sum > 0 else math.nan)
         dt = cfg.env.policy_dt_s
         gate = C.GateStats(robot_time_s=t_steps * n * dt, falls=falls, run_time_s=(self.iteration + 1) * t_steps * dt,
                            contact_number=terms_sum.get("foot_contact_number", math.nan),
@@ -189,6 +197,20 @@ class Trainer:
             mean = self.policy.action_mean(obs[i])
             mirrored = spec.mirror_action(self.policy.action_mean(spec.mirror_obs(obs[i])))
             return float(((mean - mirrored) ** 2).sum(-1).mean())
+
+    def estimator_errors(self, batch) -> dict:
+        """RMS errors of the estimate on a batch it has not yet learned from: of the forward velocity
+        (m/s) and, with the IMU-error outputs, of the pitch error (rad); nan where there is none."""
+        out = {"estimator_vx_error_mps": math.nan, "estimator_pitch_error_rad": math.nan}
+        if self.policy.estimator is None:
+            return out
+        with torch.no_grad():
+            estimate = self.policy.estimator(self.policy.obs_norm(batch.obs))
+        rms = lambda e: float(e.square().mean().sqrt())
+        out["estimator_vx_error_mps"] = rms((estimate[:, 0] - batch.estimator_target[:, 0]) / spec.OBS_SCALES["lin_vel"])
+        if self.policy.estimate_imu_bias:
+            out["estimator_pitch_error_rad"] = rms(estimate[:, 4] - batch.estimator_target[:, 4])
+        return out
 
     def scales(self) -> tuple[float, float]:
         """(assist, reference) scales for the next iteration."""
@@ -210,6 +232,7 @@ class Trainer:
         if self.robust_scale is not None and not weight:  # ramps only once the wheels are off
             self.robust_scale = C.next_robust_scale(self.robust_scale, gate, self.cfg.robust_ramp)
         mirror = self.mirror_cost(batch.obs)
+        stats.update(self.estimator_errors(batch))
         self.learner.energy_limit_w = self.cfg.energy_limit_w(self.iteration)
         frozen = self.iteration < self.cfg.critic_warmup_iterations
         if self.cfg.init_from and self.iteration == self.cfg.critic_warmup_iterations:
@@ -259,7 +282,7 @@ class Trainer:
 
     def save(self) -> None:
         cfg_dict = config_to_dict(self.cfg)
-        actor_only = {k: v for k, v in self.policy.state_dict().items() if k.startswith(("actor.", "log_std", "obs_norm."))}
+        actor_only = {k: v for k, v in self.policy.state_dict().items() if k.startswith(("actor.", "log_std", "obs_norm.", "estimator."))}
         assist, reference = self.trained_scales
         save_atomic({"format": "bruce-eco-policy-v1", "config": cfg_dict, "policy": actor_only,
                       "assist_scale": assist, "reference_scale": reference,
