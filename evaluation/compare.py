@@ -24,30 +24,38 @@ same ``--out`` runs only the trials whose key is not there. summary.json, summar
 stats.csv and report.md are rebuilt from all trials in the folder made with the
 request's settings (any controller or speed, with its current checkpoint); trials made with
 other settings stay on disk, out of the summary.
+
+As a library: ``run_comparison(CompareSettings(controllers=("mpc", "eco"), runs=3))`` runs the same
+and returns a :class:`Comparison` (the runs, groups, tests and ratios); ``main(argv)`` only turns
+flags into the settings and prints.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
+import dataclasses
 import io
 import math
-import os
 import re
 import sys
-from dataclasses import dataclass
-from datetime import datetime
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from scipy import stats
 
 from controllers import registry
+from evaluation.cli import (
+    DEFAULT_CONTROLLERS, DEFAULT_SPEEDS_MPS, UsageError, check_engine, controller_fingerprints, describe, names,
+    numbers, option, output_folder, parser_for, run_command, settings_from, text_of,
+)
+from evaluation.parallel import default_jobs, run_parallel
 from evaluation.trials import (
-    CONDITIONS, TrialSpec, VariedCondition, clean_floats, controller_fingerprint, default_jobs, load_trials,
-    run_trials, write_json_atomic, write_text_atomic,
+    CONDITIONS, TrialSpec, VariedCondition, clean_floats, current_fingerprints, load_trials, run_trial, summary_records,
+    write_json_atomic,
 )
 from sim.actuator import BEAR_KOALA, COPPER_LOSS_BAND
+from sim.files import write_text_atomic
 from sim.harness import ENGINES
 from sim.metrics import ELECTRICAL_METRICS, band_metric
 
@@ -115,103 +123,122 @@ point-contact step with the harness's Python around it: 0.44-0.7 ms per 1 ms ste
 this 2-core machine, 2026-12-17)."""
 
 
-class UsageError(Exception):
-    """Bad command-line input: printed as one line, exit code 2."""
-
-
-def _float_list(text: str, what: str) -> list[float]:
-    try:
-        values = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise UsageError(f"--{what} must be comma-separated numbers, got {text!r} (example: --{what} 0.1,0.15,0.2)")
-    if not values or not all(math.isfinite(v) for v in values):
-        raise UsageError(f"--{what} needs at least one finite number, got {text!r}")
-    return values
-
-
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m evaluation.compare", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--controllers", default="mpc,ppo,eco",
-                   help=f"comma-separated names: {', '.join(registry.available())}, package.module:Factory or "
-                        "LABEL=CHECKPOINT (any label for the policy in a checkpoint file, e.g. a=runs/eco/checkpoint.pt)")
-    p.add_argument("--speeds", default="0.1,0.15,0.2", help="commanded forward speeds [m/s], comma-separated")
-    p.add_argument("--vy", type=float, default=0.0, help="commanded lateral speed [m/s]")
-    p.add_argument("--yaw-rate", type=float, default=0.0, help="commanded yaw rate [rad/s]")
-    p.add_argument("--runs", type=int, default=10, help="repeated runs per controller and speed")
-    p.add_argument("--duration", type=float, default=12.0, help="episode length [s], warm-up included")
-    p.add_argument("--warmup", type=float, default=2.0, help="seconds excluded from the metrics")
-    p.add_argument("--seed", type=int, default=0, help="seed of run 0 (run r uses seed + r)")
-    p.add_argument("--condition", choices=CONDITIONS, default="varied",
-                   help=f"what differs between repeated runs: varied = the initial state and "
-                        f"{VariedCondition().describe()}; nominal = only the initial state ({initial_state_text()})")
-    p.add_argument("--engine", choices=ENGINES, default="mujoco",
-                   help="physics engine: mujoco, or drake (the same robot, actuator law, sensors and metrics in "
-                        "Drake's MultibodyPlant: sim/drake_engine.py)")
-    p.add_argument("--vary", action="append", default=[], metavar="NAME=VALUE",
-                   help="a physics variation or sensor fault for every trial (repeatable; sim/physics.py, e.g. "
-                        "imu_pitch_bias_rad=0.05; evaluation.robustness sweeps several values)")
-    p.add_argument("--reference", default="eco", help="label whose power the others are divided by in the ratio table")
-    p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
-    p.add_argument("--out", default=None, help="output folder (default: results/compare-<timestamp>)")
-    p.add_argument("--save-records", action="store_true", help="also save every run's per-step record (.npz)")
-    p.add_argument("--videos", action="store_true",
-                   help="also render a 6 s GIF of run 0 of each controller at the first speed into the report")
-    args = p.parse_args(argv)
-
-    args.controller_names, args.fingerprints = parse_controllers(args.controllers)
-    check_engine(args.engine)
-    args.physics = parse_physics(args.vary, args.engine)
-    args.speed_list = _float_list(args.speeds, "speeds")
-    if any(abs(v) > 1.0 for v in args.speed_list):
-        raise UsageError(f"--speeds {args.speeds}: BRUCE walks at |v| <= 1.0 m/s; give speeds in m/s")
-    if not math.isfinite(args.vy) or abs(args.vy) > 0.5:
-        raise UsageError(f"--vy must be a finite lateral speed within +-0.5 m/s, got {args.vy}")
-    if not math.isfinite(args.yaw_rate) or abs(args.yaw_rate) > 2.0:
-        raise UsageError(f"--yaw-rate must be a finite turning rate within +-2 rad/s, got {args.yaw_rate}")
-    if not args.duration > 0 or not math.isfinite(args.duration):
-        raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
-    if not 0 <= args.warmup < args.duration:
-        raise UsageError(f"--warmup must be in [0, duration), got {args.warmup} with --duration {args.duration}")
-    if args.runs < 1:
-        raise UsageError(f"--runs must be at least 1, got {args.runs}")
-    if args.jobs < 1:
-        raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
-    if args.out is None:
-        args.out = str(Path("results") / f"compare-{datetime.now().strftime('%Y%m%d-%H%M%S')}")
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    check_out_dir(Path(args.out))
-    return args
-
-
-def parse_physics(vary: list[str], engine: str) -> dict:
-    """``--vary NAME=VALUE`` options -> the non-nominal fields of one PhysicsVariation (one-line errors)."""
+def parse_vary(texts: list[str]) -> dict:
+    """``--vary NAME=VALUE`` options -> the non-nominal fields of one PhysicsVariation."""
     from sim.physics import PhysicsVariation, parse_variation
 
     changes = {}
+    for text in texts:
+        name, values = parse_variation(text)
+        if len(values) != 1:
+            raise ValueError(f"--vary {text}: give one value (evaluation.robustness sweeps several)")
+        changes[name] = values[0]
+    return PhysicsVariation(**changes).changes()
+
+
+def check_physics(physics: dict, engine: str) -> None:
+    """A UsageError when ``physics`` is no PhysicsVariation, or one the engine does not simulate."""
+    from sim.physics import PhysicsVariation
+
     try:
-        for text in vary:
-            name, values = parse_variation(text)
-            if len(values) != 1:
-                raise ValueError(f"--vary {text}: give one value (evaluation.robustness sweeps several)")
-            changes[name] = values[0]
-        variation = PhysicsVariation(**changes)
+        variation = PhysicsVariation(**physics)
         if engine == "drake":
             from sim.drake_engine import check_supported
 
             check_supported(variation)
     except (ValueError, TypeError) as exc:
-        raise UsageError(str(exc))
-    return variation.changes()
+        raise UsageError(str(exc)) from None
 
 
-def check_engine(engine: str) -> None:
-    """A UsageError, in one line, when the engine's package is not installed."""
-    if engine == "drake":
-        try:
-            import pydrake  # noqa: F401
-        except ImportError:
-            raise UsageError("--engine drake needs Drake's Python package: pip install -e \".[test,ray]\" installs it")
+@dataclass(frozen=True)
+class CompareSettings:
+    """One comparison; each field is a flag of ``python -m evaluation.compare``, its help the field's."""
+
+    controllers: tuple[str, ...] = field(default=DEFAULT_CONTROLLERS, metadata=option(
+        "comma-separated names: {available}, package.module:Factory or LABEL=CHECKPOINT (any label for the policy "
+        "in a checkpoint file, e.g. a=runs/eco/checkpoint.pt)", parse=names))
+    speeds_mps: tuple[float, ...] = field(default=DEFAULT_SPEEDS_MPS, metadata=option(
+        "commanded forward speeds [m/s], comma-separated", flag="--speeds", parse=numbers))
+    vy_mps: float = field(default=0.0, metadata=option("commanded lateral speed [m/s]", flag="--vy"))
+    yaw_rate_radps: float = field(default=0.0, metadata=option("commanded yaw rate [rad/s]", flag="--yaw-rate"))
+    runs: int = field(default=10, metadata=option("repeated runs per controller and speed"))
+    duration_s: float = field(default=12.0, metadata=option("episode length [s], warm-up included", flag="--duration"))
+    warmup_s: float = field(default=2.0, metadata=option("seconds excluded from the metrics", flag="--warmup"))
+    seed: int = field(default=0, metadata=option("seed of run 0 (run r uses seed + r)"))
+    condition: str = field(default="varied", metadata=option(
+        "what differs between repeated runs: varied = the initial state and {varied}; nominal = only the initial "
+        "state ({initial})", choices=CONDITIONS))
+    engine: str = field(default="mujoco", metadata=option(
+        "physics engine: mujoco, or drake (the same robot, actuator law, sensors and metrics in Drake's "
+        "MultibodyPlant: sim/drake_engine.py)", choices=ENGINES))
+    physics: dict = field(default_factory=dict, metadata=option(
+        "a physics variation or sensor fault for every trial (repeatable; sim/physics.py, e.g. "
+        "imu_pitch_bias_rad=0.05; evaluation.robustness sweeps several values)", flag="--vary", parse=parse_vary,
+        action="append", metavar="NAME=VALUE"))
+    """The non-nominal fields of one :class:`sim.physics.PhysicsVariation`."""
+    reference: str = field(default="eco", metadata=option("label whose power the others are divided by in the ratio table"))
+    jobs: int = field(default_factory=default_jobs, metadata=option("worker processes"))
+    out: Path | None = field(default=None, metadata=option("output folder (default: results/compare-<timestamp>)",
+                                                           parse=Path))
+    save_records: bool = field(default=False, metadata=option("also save every run's per-step record (.npz)"))
+    videos: bool = field(default=False, metadata=option(
+        "also render a 6 s GIF of run 0 of each controller at the first speed into the report"))
+
+    def __post_init__(self):
+        if not self.speeds_mps or not all(math.isfinite(v) for v in self.speeds_mps):
+            raise UsageError(f"--speeds needs at least one finite number, got {text_of(self.speeds_mps)!r}")
+        if any(abs(v) > 1.0 for v in self.speeds_mps):
+            raise UsageError(f"--speeds {text_of(self.speeds_mps)}: BRUCE walks at |v| <= 1.0 m/s; give speeds in m/s")
+        if not math.isfinite(self.vy_mps) or abs(self.vy_mps) > 0.5:
+            raise UsageError(f"--vy must be a finite lateral speed within +-0.5 m/s, got {self.vy_mps}")
+        if not math.isfinite(self.yaw_rate_radps) or abs(self.yaw_rate_radps) > 2.0:
+            raise UsageError(f"--yaw-rate must be a finite turning rate within +-2 rad/s, got {self.yaw_rate_radps}")
+        if not self.duration_s > 0 or not math.isfinite(self.duration_s):
+            raise UsageError(f"--duration must be a positive number of seconds, got {self.duration_s}")
+        if not 0 <= self.warmup_s < self.duration_s:
+            raise UsageError(f"--warmup must be in [0, duration), got {self.warmup_s} with --duration {self.duration_s}")
+        if self.runs < 1:
+            raise UsageError(f"--runs must be at least 1, got {self.runs}")
+        if self.jobs < 1:
+            raise UsageError(f"--jobs must be at least 1, got {self.jobs}")
+        if self.condition not in CONDITIONS or self.engine not in ENGINES:
+            raise UsageError(f"condition {self.condition!r} or engine {self.engine!r} unknown: choose from "
+                             f"{', '.join(CONDITIONS)} and {', '.join(ENGINES)}")
+        check_physics(self.physics, self.engine)
+
+    @property
+    def labels(self) -> list[str]:
+        """The controllers' labels (``LABEL=CHECKPOINT``: LABEL), as tables and figures show them."""
+        return [registry.split_label(n)[0] for n in self.controllers]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """What :func:`run_comparison` measured: every stored run made with its settings, summarized."""
+
+    settings: CompareSettings
+    out: Path
+    """The folder of its trials and outputs."""
+    condition: dict
+    """The condition's identity (:meth:`evaluation.trials.VariedCondition.identity`, or ``{"name": "nominal"}``)."""
+    runs: list[dict]
+    """One record per run, ``controller`` its label (:func:`labelled`)."""
+    groups: list[dict]
+    """Per controller and speed: every metric's mean, std, 95 % CI half-width and count (:func:`aggregate`)."""
+    pairwise: list[dict]
+    """Welch's tests between the controllers (:func:`pairwise`)."""
+    ratios: list[dict]
+    """Each controller's power over the reference's under each energy model (:func:`power_ratios`)."""
+    figures: tuple[Path, ...]
+
+    @property
+    def failed(self) -> list[dict]:
+        return [r for r in self.runs if r.get("failed")]
+
+
+def condition_identity(condition: str) -> dict:
+    """What a summary records of the condition (the varied one's parameters)."""
+    return VariedCondition().identity() if condition == "varied" else {"name": "nominal"}
 
 
 def engine_text(engine: str) -> str:
@@ -226,33 +253,6 @@ def engine_text(engine: str) -> str:
             f"sensors and metrics; point contact: {contact}).")
 
 
-def parse_controllers(text: str) -> tuple[list[str], dict[str, str]]:
-    """--controllers as names and their fingerprints; a name that does not resolve, or two
-    controllers with one label, is a UsageError."""
-    names = [c.strip() for c in text.split(",") if c.strip()]
-    if not names:
-        raise UsageError("--controllers is empty; give names such as --controllers stand,zero")
-    check_labels(names)
-    fingerprints = {}
-    for name in names:
-        try:
-            fingerprints[name] = controller_fingerprint(name, registry.resolve(name))
-        except registry.ControllerError as exc:
-            raise UsageError(f"{exc} (fix --controllers)")
-    return names, fingerprints
-
-
-def check_labels(names: list[str]) -> None:
-    """Every controller of a request needs its own label (tables, figures and files are by label)."""
-    seen: dict[str, str] = {}
-    for name in names:
-        label = registry.split_label(name)[0]
-        if label in seen:
-            same = "is given twice" if seen[label] == name else f"names both {seen[label]!r} and {name!r}"
-            raise UsageError(f"--controllers: label {label!r} {same}; give each controller its own label (LABEL=CHECKPOINT)")
-        seen[label] = name
-
-
 def controller_notes(names: list[str]) -> list[str]:
     """One report line per LABEL=CHECKPOINT controller: its checkpoint and the kind read from it."""
     notes = []
@@ -261,23 +261,6 @@ def controller_notes(names: list[str]) -> list[str]:
         if path is not None:
             notes.append(f"- `{label}`: the {registry.checkpoint_kind(path)} policy in `{path}`")
     return notes
-
-
-def check_out_dir(out: Path) -> None:
-    """An --out folder that exists (or can be made in an existing folder) and is writable."""
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} is a file, not a folder; give a folder")
-    if not out.parent.is_dir():
-        raise UsageError(f"--out {out}: parent folder {out.parent} does not exist; create it first (mkdir -p {out.parent})")
-    if not os.access(out if out.exists() else out.parent, os.W_OK | os.X_OK):
-        raise UsageError(f"--out {out}: no permission to write there; choose another folder")
-    try:
-        out.mkdir(exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc}); choose another folder")
 
 
 def _finite(values) -> np.ndarray:
@@ -436,15 +419,15 @@ def format_pairwise(rows: list[dict]) -> str:
     return _columns(lines)
 
 
-def condition_text(args, records: list[dict]) -> str:
-    if args.condition == "varied":
+def condition_text(settings: CompareSettings, records: list[dict]) -> str:
+    if settings.condition == "varied":
         counts = sorted({len(r.get("pushes") or ()) for r in records}) or [0]
         return (f"Condition `varied`: runs differ in their initial state ({initial_state_text()}) and in "
-                f"{VariedCondition().describe()}; run r uses seed {args.seed} + r. "
+                f"{VariedCondition().describe()}; run r uses seed {settings.seed} + r. "
                 f"Pushes per run here: {counts[0]}" + (f" to {counts[-1]}" if counts[-1] != counts[0] else "")
                 + " (each run's in summary.json).")
     return (f"Condition `nominal`: runs differ only in their initial state ({initial_state_text()}; seed "
-            f"{args.seed} + r); no pushes.")
+            f"{settings.seed} + r); no pushes.")
 
 
 def initial_state_text() -> str:
@@ -454,17 +437,19 @@ def initial_state_text() -> str:
             "controller starts")
 
 
-def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> None:
+def write_summary(out: Path, records: list[dict], settings: CompareSettings, command: str | None) -> Comparison:
     """summary.json (``runs``: one row per run; ``groups``: per controller and speed every metric's
     mean, std, 95 % CI half-width and count; ``pairwise``: the tests), summary.csv (the runs),
-    stats.csv (the groups) and report.md, from records labelled by :func:`labelled`."""
+    stats.csv (the groups) and report.md, from records labelled by :func:`labelled` (``command``:
+    the command line that made them, for the report; None: a library call, the settings instead)."""
     records = sorted(records, key=lambda r: (r["controller"], r["speed_cmd_mps"], r["run"]))
-    groups, pairs = aggregate(records), pairwise(records, args.controller_labels)
-    condition = VariedCondition().identity() if args.condition == "varied" else {"name": "nominal"}
-    write_json_atomic(out / "summary.json", {"condition": condition, "engine": getattr(args, "engine", "mujoco"),
+    groups, pairs = aggregate(records), pairwise(records, settings.labels)
+    ratios = power_ratios(groups, settings.reference)
+    summary = Comparison(settings, out, condition_identity(settings.condition), records, groups, pairs, ratios, ())
+    write_json_atomic(out / "summary.json", {"condition": summary.condition, "engine": settings.engine,
                                              "confidence_interval": "95 % t-interval of the mean",
                                              "test": TEST_NAME, "alpha": ALPHA, "runs": records, "groups": groups,
-                                             "pairwise": pairs, "power_ratios": power_ratios(groups, args.reference)})
+                                             "pairwise": pairs, "power_ratios": ratios})
     write_text_atomic(out / "summary.csv", _csv(records, SUMMARY_FIELDS))
     write_text_atomic(out / "stats.csv", _csv(groups, list(groups[0]) if groups else ["controller"]))
     notes = [f"- `{r['controller']}` v={r['speed_cmd_mps']} run {r['run']}: "
@@ -472,27 +457,26 @@ def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> N
              for r in records if r.get("failed") or r.get("fell")]
     report = [
         "# Controller comparison", "",
-        f"Command: python -m evaluation.compare {' '.join(sys.argv[1:]) if args.argv is None else ' '.join(args.argv)}", "",
-        f"Episodes of {args.duration} s; metrics over the window after a {args.warmup} s warm-up; "
+        f"Command: {command}" if command else f"Settings (`evaluation.compare.run_comparison`): {describe(settings)}", "",
+        f"Episodes of {settings.duration_s} s; metrics over the window after a {settings.warmup_s} s warm-up; "
         "power is sum over the 10 leg joints of |tau qdot| at every 1 kHz physics step (P+, P_el, P_el,regen: "
         "the other energy models below); "
         "mean ± half-width of the 95 % confidence interval of the mean (t-interval, n - 1 degrees of freedom) "
         "over the runs that did not fall or fail (std and every metric in stats.csv and summary.json).", "",
-        condition_text(args, records), "",
-        engine_text(getattr(args, "engine", "mujoco")), "",
+        condition_text(settings, records), "",
+        engine_text(settings.engine), "",
         state_text(records), "",
     ]
-    physics = getattr(args, "physics", {})
-    if physics:
-        report += ["Physics and sensors changed in every trial: " + ", ".join(f"{k}={v}" for k, v in physics.items()) + ".", ""]
-    checkpoints = getattr(args, "checkpoint_notes", [])
+    if settings.physics:
+        report += ["Physics and sensors changed in every trial: "
+                   + ", ".join(f"{k}={v}" for k, v in settings.physics.items()) + ".", ""]
+    checkpoints = controller_notes(settings.controllers)
     report += checkpoints + ([""] if checkpoints else [])
     report += ["```", format_table(groups), "```", ""]
     report += ["## Energy models", "", energy_models_text(), ""]
-    ratios = power_ratios(groups, args.reference)
     if ratios:
-        report += [f"## Power relative to `{args.reference}`", "",
-                   f"Mean power of each controller over `{args.reference}`'s at the same speed, one row per energy model.", "",
+        report += [f"## Power relative to `{settings.reference}`", "",
+                   f"Mean power of each controller over `{settings.reference}`'s at the same speed, one row per energy model.", "",
                    "```", format_ratios(ratios), "```", ""]
     if pairs:
         report += ["## Pairwise differences", "",
@@ -502,6 +486,7 @@ def write_summary(out: Path, records: list[dict], args: argparse.Namespace) -> N
     if notes:
         report += ["## Falls and failures", ""] + notes + [""]
     write_text_atomic(out / "report.md", "\n".join(report))
+    return summary
 
 
 def state_text(records: list[dict]) -> str:
@@ -593,54 +578,47 @@ def file_stem(controller: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", controller).strip("_")
 
 
-def current_fingerprints(stored: dict[str, dict], requested: dict[str, str]) -> dict[str, str | None]:
-    """Fingerprint of every controller that has stored trials, as its files are now."""
-    current = dict(requested)
-    for name in {r["controller"] for r in stored.values()} - set(current):
-        try:
-            current[name] = controller_fingerprint(name)
-        except Exception:  # a controller that no longer exists: its trials stay out
-            current[name] = None
-    return current
+def record_path(out: Path, controller: str, speed_mps: float, run: int) -> Path:
+    """Where a comparison with ``save_records`` keeps a run's per-step record (.npz)."""
+    return Path(out) / "records" / f"{file_stem(controller)}_v{speed_mps:.3f}_run{run}.npz"
 
 
-def summary_records(stored: dict[str, dict], settings: str, fingerprints: dict) -> list[dict]:
-    """The stored trials made with these settings, of controllers whose files are unchanged."""
-    return [r for r in stored.values()
-            if r.get("settings_key") == settings and r.get("fingerprint") == fingerprints.get(r["controller"])]
+def trace_path(out: Path, controller: str, speed_mps: float) -> Path:
+    """Where a comparison without ``save_records`` keeps run 0's record of a group (the figures')."""
+    return Path(out) / "traces" / f"{file_stem(controller)}_v{speed_mps:.3f}.npz"
 
 
-def write_figures(out: Path, records: list[dict], args) -> list[Path]:
+def write_figures(out: Path, records: list[dict], settings: CompareSettings) -> list[Path]:
     from evaluation.figures import energy_model_bars, power_bars, speed_tracking, trace_figures
 
     traces = {}
-    for ctrl, label in zip(args.controller_names, args.controller_labels):
-        for speed in args.speed_list:
-            for folder, name in (("traces", f"{file_stem(ctrl)}_v{speed:.3f}.npz"), ("records", f"{file_stem(ctrl)}_v{speed:.3f}_run0.npz")):
-                if (out / folder / name).exists():
-                    traces[(label, speed)] = out / folder / name
-    groups, order = aggregate(records), args.controller_labels
+    for ctrl, label in zip(settings.controllers, settings.labels):
+        for speed in settings.speeds_mps:
+            for path in (trace_path(out, ctrl, speed), record_path(out, ctrl, speed, 0)):
+                if path.exists():
+                    traces[(label, speed)] = path
+    groups, order = aggregate(records), settings.labels
     paths = [speed_tracking(groups, out / "speed_tracking.png", order), power_bars(groups, out / "power.png", order),
              energy_model_bars(groups, out / "energy_models.png", CENTRAL_ENERGY_MODELS, order)]
-    paths += trace_figures(traces, args.warmup, out, order)
+    paths += trace_figures(traces, settings.warmup_s, out, order)
     with open(out / "report.md", "a") as fh:
         fh.write("\n## Figures\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in paths))
-    if getattr(args, "videos", False):
-        clips = write_videos(out, traces, args)
+    if settings.videos:
+        clips = write_videos(out, traces, settings)
         with open(out / "report.md", "a") as fh:
             fh.write("\n## Videos (run 0, first 6 s)\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in clips))
         paths += clips
     return paths
 
 
-def write_videos(out: Path, traces: dict, args) -> list[Path]:
+def write_videos(out: Path, traces: dict, settings: CompareSettings) -> list[Path]:
     """One short GIF per controller from its saved run-0 record at the first speed."""
     from sim.robot import load_model
     from sim.video import record_video
 
     model, clips = load_model(), []
-    for ctrl, label in zip(args.controller_names, args.controller_labels):
-        path = traces.get((label, args.speed_list[0]))
+    for ctrl, label in zip(settings.controllers, settings.labels):
+        path = traces.get((label, settings.speeds_mps[0]))
         if path is None:
             continue
         with np.load(path) as f:
@@ -649,70 +627,93 @@ def write_videos(out: Path, traces: dict, args) -> list[Path]:
     return clips
 
 
-def main(argv: list[str] | None = None) -> int:
-    try:
-        args = parse_args(argv)
-    except UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    args.argv = argv
-    args.controller_labels = [registry.split_label(n)[0] for n in args.controller_names]
-    args.checkpoint_notes = controller_notes(args.controller_names)
-    out = Path(args.out)
-    (out / "traces").mkdir(exist_ok=True)
-    (out / "trials").mkdir(exist_ok=True)
-    if args.save_records:
-        (out / "records").mkdir(exist_ok=True)
+def trial_specs(settings: CompareSettings, out: Path, fingerprints: dict[str, str]) -> list[TrialSpec]:
+    """Every trial of a comparison, controllers interleaved (so that the progress bar's ETA is not
+    that of the slowest first); run 0 of each group keeps its record for the figures."""
+    from sim.physics import PhysicsVariation
 
-    varied = VariedCondition() if args.condition == "varied" else None
-    specs = []  # controllers interleaved, so that the progress bar's ETA is not that of the slowest first
-    for run in range(args.runs):
-        pushes = varied.pushes(args.seed + run, args.warmup, args.duration) if varied else ()
-        for speed in args.speed_list:
-            for ctrl in args.controller_names:
-                rec = str(out / "records" / f"{file_stem(ctrl)}_v{speed:.3f}_run{run}.npz") if args.save_records else None
-                if run == 0 and not args.save_records:  # one trace per group for the figures
-                    rec = str(out / "traces" / f"{file_stem(ctrl)}_v{speed:.3f}.npz")
-                specs.append(TrialSpec(controller=ctrl, speed_cmd_mps=speed, run=run, seed=args.seed + run,
-                                       duration_s=args.duration, warmup_s=args.warmup, vy_cmd_mps=args.vy,
-                                       yaw_rate_cmd_radps=args.yaw_rate, fingerprint=args.fingerprints[ctrl],
-                                       record_path=rec, pushes=pushes, condition=varied.identity() if varied else {},
-                                       physics=dict(args.physics), engine=args.engine))
+    varied = VariedCondition() if settings.condition == "varied" else None
+    physics = PhysicsVariation(**settings.physics).changes()  # a nominal value drops out of the trials' keys
+    specs = []
+    for run in range(settings.runs):
+        seed = settings.seed + run
+        pushes = varied.pushes(seed, settings.warmup_s, settings.duration_s) if varied else ()
+        for speed in settings.speeds_mps:
+            for ctrl in settings.controllers:
+                rec = record_path(out, ctrl, speed, run) if settings.save_records else None
+                if run == 0 and not settings.save_records:
+                    rec = trace_path(out, ctrl, speed)
+                specs.append(TrialSpec(controller=ctrl, speed_cmd_mps=speed, run=run, seed=seed,
+                                       duration_s=settings.duration_s, warmup_s=settings.warmup_s,
+                                       vy_cmd_mps=settings.vy_mps, yaw_rate_cmd_radps=settings.yaw_rate_radps,
+                                       fingerprint=fingerprints[ctrl], record_path=None if rec is None else str(rec),
+                                       pushes=pushes, condition=varied.identity() if varied else {},
+                                       physics=dict(physics), engine=settings.engine))
+    return specs
+
+
+def run_comparison(settings: CompareSettings, command: str | None = None, run_missing: bool = True) -> Comparison:
+    """Run the trials of ``settings`` that its folder does not hold yet, then summarize every stored
+    trial made with these settings (any controller or speed, with its current checkpoint) into
+    summary.json, summary.csv, stats.csv, report.md and the figures; trials made with other
+    settings stay on disk, out of the summary. ``command``: the command line, for the report;
+    ``run_missing=False``: run nothing, summarize what is stored. Bad settings or controllers are
+    a UsageError before anything is written."""
+    fingerprints = controller_fingerprints(settings.controllers)
+    check_engine(settings.engine)
+    out = output_folder(settings.out, "compare")
+    for folder in ("traces", "trials") + (("records",) if settings.save_records else ()):
+        (out / folder).mkdir(exist_ok=True)
+    specs = trial_specs(settings, out, fingerprints)
     stored = load_trials(out / "trials")
-    todo = [s for s in specs if s.key not in stored]
-    if len(todo) < len(specs):
+    todo = [s for s in specs if s.key not in stored] if run_missing else []
+    if run_missing and len(todo) < len(specs):
         print(f"resuming: {len(specs) - len(todo)} of {len(specs)} runs already in {out}", file=sys.stderr)
-    settings = specs[0].settings_key
-    fingerprints = current_fingerprints(stored, args.fingerprints)
-    other = [r for r in stored.values() if r.get("settings_key") != settings]
+    settings_key = specs[0].settings_key
+    current_prints = current_fingerprints(stored, fingerprints)
+    other = [r for r in stored.values() if r.get("settings_key") != settings_key]
     if other:
         print(f"note: {len(other)} trials in {out}/trials were made with other settings (duration, warm-up, "
               f"command, seed, condition); kept on disk, left out of this summary", file=sys.stderr)
     if todo:
-        print(f"estimate: {estimate_text(todo, args.jobs)}", file=sys.stderr)
+        print(f"estimate: {estimate_text(todo, settings.jobs)}", file=sys.stderr)
 
     def current() -> list[dict]:
-        return labelled(summary_records(stored, settings, fingerprints), args.controller_names)
+        return labelled(summary_records(stored, settings_key, current_prints), list(settings.controllers))
 
-    def on_result(spec, record):
+    def on_result(spec: TrialSpec, record: dict) -> None:
         write_json_atomic(out / "trials" / f"{spec.key}.json", record)
         stored[spec.key] = clean_floats(record)  # as a resumed run reads it back
-        write_summary(out, current(), args)
+        write_summary(out, current(), settings, command)
 
-    run_trials(todo, jobs=args.jobs, desc="compare", on_result=on_result)
+    run_parallel(run_trial, todo, jobs=settings.jobs, desc="compare", unit="trial", on_result=on_result)
     records = current()
-    write_summary(out, records, args)
-    figures = write_figures(out, records, args)
-    groups = aggregate(records)
-    print(format_table(groups))
-    if power_ratios(groups, args.reference):
-        print(format_ratios(power_ratios(groups, args.reference)))
-    failed = [r for r in records if r.get("failed")]
-    for r in failed:
-        print(f"failed: {r['controller']} v={r['speed_cmd_mps']} run {r['run']}: {r['error']}", file=sys.stderr)
-    print(f"results written to {out}/ (summary.json, summary.csv, stats.csv, report.md, "
-          f"{', '.join(p.name for p in figures)})")
-    return 0
+    summary = write_summary(out, records, settings, command)
+    return dataclasses.replace(summary, figures=tuple(write_figures(out, records, settings)))
+
+
+def parse_args(argv: list[str] | None = None) -> CompareSettings:
+    """The settings of ``python -m evaluation.compare`` flags (a bad value: UsageError)."""
+    p = parser_for("python -m evaluation.compare", __doc__, CompareSettings, available=", ".join(registry.available()),
+                   varied=VariedCondition().describe(), initial=initial_state_text())
+    return settings_from(CompareSettings, p.parse_args(argv))
+
+
+def main(argv: list[str] | None = None) -> int:
+    def body() -> int:
+        settings = parse_args(argv)
+        command = "python -m evaluation.compare " + " ".join(sys.argv[1:] if argv is None else argv)
+        comparison = run_comparison(settings, command.strip())
+        print(format_table(comparison.groups))
+        if comparison.ratios:
+            print(format_ratios(comparison.ratios))
+        for r in comparison.failed:
+            print(f"failed: {r['controller']} v={r['speed_cmd_mps']} run {r['run']}: {r['error']}", file=sys.stderr)
+        print(f"results written to {comparison.out}/ (summary.json, summary.csv, stats.csv, report.md, "
+              f"{', '.join(p.name for p in comparison.figures)})")
+        return 0
+
+    return run_command(body)
 
 
 if __name__ == "__main__":

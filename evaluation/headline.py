@@ -2,9 +2,9 @@
 
     python -m evaluation.headline --out docs/results
 
-runs :mod:`evaluation.compare` under both conditions and :mod:`evaluation.push` on the
-committed controllers (their trials, traces and tasks in ``--work``, resumable like those
-commands), then writes ``--out``/README.md (tables, figures, the date, the commit, the
+runs :func:`evaluation.compare.run_comparison` under both conditions and
+:func:`evaluation.push.run_push_sweep` on the committed controllers (their trials, traces and tasks
+in ``--work``, resumable like those commands), then writes ``--out``/README.md (tables, figures, the date, the commit, the
 checkpoints' SHA-256 digests and how long each step took) and copies the headline table into
 ``--readme`` between the lines ``<!-- results:start -->`` and ``<!-- results:end -->``, so
 that no number of the README is copied by hand.
@@ -20,14 +20,20 @@ import shutil
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
 from controllers import registry
 from controllers.eco_policy.store import checkpoints_for, repo_relative
 from evaluation import compare, push
-from evaluation.trials import default_jobs, model_digest, write_text_atomic
+from evaluation.cli import (
+    DEFAULT_CONTROLLERS, DEFAULT_SPEEDS_MPS, MAX_PUSH_FORCE_N, add_options, describe, names, numbers, option,
+    run_command, settings_from, text_of,
+)
+from evaluation.parallel import default_jobs
+from evaluation.trials import model_digest
+from sim.files import write_text_atomic
 from sim.actuator import BEAR_KOALA, COPPER_LOSS_BAND
 from sim.metrics import ELECTRICAL_METRICS, band_metric
 from sim.robot import MODEL_FILE
@@ -41,72 +47,76 @@ CONDITIONS = ("nominal", "varied")
 class HeadlineSettings:
     """What the page measures (each field is a flag, its help the field's: ``--push-speed-mps 0.1``)."""
 
-    controllers: str = field(default="mpc,ppo,eco", metadata={"help": "controllers, as in evaluation.compare"})
-    reference: str = field(default="eco", metadata={"help": "controller whose power the others are divided by"})
-    speeds: str = field(default="0.1,0.15,0.2", metadata={"help": "commanded forward speeds of the comparison [m/s]"})
-    runs: int = field(default=10, metadata={"help": "runs per controller, speed and condition"})
-    duration_s: float = field(default=20.0, metadata={"help": "episode length of the comparison [s]"})
-    warmup_s: float = field(default=2.0, metadata={
-        "help": "seconds excluded from the metrics; the push sweep's walk before the push [s]"})
-    seed: int = field(default=0, metadata={"help": "seed of run 0"})
-    push_speed_mps: float = field(default=0.1, metadata={"help": "walking speed of the push sweep [m/s]"})
-    push_durations: str = field(default="0.1", metadata={"help": "push durations of the sweep [s]"})
-    push_directions: str = field(default="8", metadata={"help": "push directions, as in evaluation.push"})
-    push_max_force_n: float = field(default=300.0, metadata={"help": "upper end of the push bisection [N]"})
-    push_resolution_n: float = field(default=1.0, metadata={"help": "push bisection resolution [N]"})
-    mpc_default: str = field(default="mpc", metadata={
-        "help": "the default model-based controller; when it is among --controllers, --mpc-variants are measured too"})
+    controllers: str = field(default=text_of(DEFAULT_CONTROLLERS), metadata=option("controllers, as in evaluation.compare"))
+    reference: str = field(default="eco", metadata=option("controller whose power the others are divided by"))
+    speeds: str = field(default=text_of(DEFAULT_SPEEDS_MPS), metadata=option(
+        "commanded forward speeds of the comparison [m/s]"))
+    runs: int = field(default=10, metadata=option("runs per controller, speed and condition"))
+    duration_s: float = field(default=20.0, metadata=option("episode length of the comparison [s]"))
+    warmup_s: float = field(default=2.0, metadata=option(
+        "seconds excluded from the metrics; the push sweep's walk before the push [s]"))
+    seed: int = field(default=0, metadata=option("seed of run 0"))
+    push_speed_mps: float = field(default=0.1, metadata=option("walking speed of the push sweep [m/s]"))
+    push_durations: str = field(default="0.1", metadata=option("push durations of the sweep [s]"))
+    push_directions: str = field(default="8", metadata=option("push directions, as in evaluation.push"))
+    push_max_force_n: float = field(default=MAX_PUSH_FORCE_N, metadata=option("upper end of the push bisection [N]"))
+    push_resolution_n: float = field(default=1.0, metadata=option("push bisection resolution [N]"))
+    mpc_default: str = field(default="mpc", metadata=option(
+        "the default model-based controller; when it is among --controllers, --mpc-variants are measured too"))
     mpc_variants: str = field(
         default="centroidal_mpc,controllers.mpc.variants:mpc_low_impact,controllers.mpc.variants:centroidal_mpc_low_impact",
-        metadata={"help": "model-based variants compared under both conditions; the page reports the power ratio of "
-                          "the best of them (least nominal power, no fall) next to the default's"})
+        metadata=option("model-based variants compared under both conditions; the page reports the power ratio of "
+                        "the best of them (least nominal power, no fall) next to the default's"))
 
     def __post_init__(self):
         if self.runs < 1 or not self.duration_s > self.warmup_s >= 0:
             raise ValueError(f"need runs >= 1 and duration_s > warmup_s >= 0, got {self.runs}, {self.duration_s}, "
                              f"{self.warmup_s}")
+        for name, parse in (("speeds", numbers), ("push_durations", numbers), ("push_directions", push.parse_directions)):
+            try:
+                parse(getattr(self, name))
+            except ValueError as exc:
+                raise ValueError(f"--{name.replace('_', '-')}: {exc}") from None
 
     @property
     def variants(self) -> list[str]:
         """The MPC variants measured besides ``controllers`` (none without the default MPC among them)."""
-        names = _names(self.controllers)
-        if self.mpc_default not in names:
+        given = names(self.controllers)
+        if self.mpc_default not in given:
             return []
-        return [v for v in _names(self.mpc_variants) if v not in names]
+        return [v for v in names(self.mpc_variants) if v not in given]
 
     @property
     def compared(self) -> list[str]:
         """Every controller of the comparison: ``controllers``, then the MPC variants."""
-        return _names(self.controllers) + self.variants
+        return [*names(self.controllers), *self.variants]
 
-    def compare_argv(self, condition: str, out: Path, jobs: int) -> list[str]:
-        return ["--controllers", ",".join(self.compared), "--speeds", self.speeds, "--runs", str(self.runs),
-                "--duration", f"{self.duration_s:g}", "--warmup", f"{self.warmup_s:g}", "--seed", str(self.seed),
-                "--condition", condition, "--reference", self.reference, "--jobs", str(jobs), "--out", str(out)]
+    def compare_settings(self, condition: str, out: Path, jobs: int) -> compare.CompareSettings:
+        """The comparison of one condition, every controller and MPC variant."""
+        return compare.CompareSettings(
+            controllers=tuple(self.compared), speeds_mps=numbers(self.speeds), runs=self.runs, duration_s=self.duration_s,
+            warmup_s=self.warmup_s, seed=self.seed, condition=condition, reference=self.reference, jobs=jobs, out=out)
 
-    def push_argv(self, out: Path, jobs: int) -> list[str]:
-        return ["--controllers", self.controllers, "--speed", f"{self.push_speed_mps:g}",
-                "--durations", self.push_durations, "--directions", self.push_directions,
-                "--max-force", f"{self.push_max_force_n:g}", "--resolution", f"{self.push_resolution_n:g}",
-                "--warmup", f"{self.warmup_s:g}", "--seed", str(self.seed), "--jobs", str(jobs), "--out", str(out)]
-
-
-def _names(text: str) -> list[str]:
-    return [n.strip() for n in text.split(",") if n.strip()]
+    def push_settings(self, out: Path, jobs: int) -> push.PushSweepSettings:
+        """The push sweep, of ``controllers`` only."""
+        return push.PushSweepSettings(
+            out=out, controllers=names(self.controllers), speed_mps=self.push_speed_mps,
+            durations_s=numbers(self.push_durations), directions_deg=push.parse_directions(self.push_directions),
+            max_force_n=self.push_max_force_n, resolution_n=self.push_resolution_n, warmup_s=self.warmup_s,
+            seed=self.seed, jobs=jobs)
 
 
 def estimate_s(s: HeadlineSettings, jobs: int) -> float:
     """Wall-clock estimate from the comparison's real-time factors: both conditions (the MPC
     variants included), and per push task the walk to the moment plus every bisection trial
     (push and 3 s after it)."""
-    names = _names(s.controllers)
     rtf = {n: compare.REAL_TIME_FACTOR.get(compare.kind_of(n), 1.0) for n in s.compared}
-    n_speeds = len([v for v in s.speeds.split(",") if v.strip()])
+    n_speeds = len(numbers(s.speeds))
     cpu = sum(len(CONDITIONS) * s.runs * n_speeds * s.duration_s / rtf[n] for n in s.compared)
-    durations = [float(d) for d in s.push_durations.split(",") if d.strip()]
+    durations = numbers(s.push_durations)
     n_dirs = len(push.parse_directions(s.push_directions))
     trials = 1 + max(0, math.ceil(math.log2(s.push_max_force_n / s.push_resolution_n)))
-    for n in names:
+    for n in names(s.controllers):
         for d in durations:
             cpu += len(push.MOMENTS) * (s.warmup_s + 1.0 + n_dirs * trials * (d + push.SURVIVAL_S)) / rtf[n]
     return 3 * compare.WORKER_START_S + cpu / max(1, jobs)
@@ -271,17 +281,18 @@ def best_variant_line(groups: dict[str, list[dict]], default: str, variants: lis
             f"nominal power / `{reference}`, paper's metric): " + ", ".join(parts) + ".")
 
 
-def push_table(push_summary: dict, labels: list[str]) -> str:
-    """Markdown: the largest survived push per grid direction and the weakest point, per controller and duration."""
-    grid = [r for r in push_summary["thresholds"] if r["source"] == "grid" and r["controller"] in labels]
+def push_table(thresholds: list[dict], weakest: list[dict], labels: list[str]) -> str:
+    """Markdown: the largest survived push per grid direction and the weakest point, per controller
+    and duration (``thresholds`` and ``weakest`` of a :class:`evaluation.push.PushSweep`)."""
+    grid = [r for r in thresholds if r["source"] == "grid" and r["controller"] in labels]
     directions = sorted({r["direction_deg"] for r in grid})
     lines = ["| controller | push [s] | " + " | ".join(f"{d:g}°" for d in directions) + " | weakest |",
              "|" + "---|" * (len(directions) + 3)]
-    weakest = {(w["controller"], w["duration_s"]): w for w in push_summary["weakest"]}
+    by_group = {(w["controller"], w["duration_s"]): w for w in weakest}
     for label in labels:
         for dur in sorted({r["duration_s"] for r in grid if r["controller"] == label}):
             at = {r["direction_deg"]: r["threshold_n"] for r in grid if r["controller"] == label and r["duration_s"] == dur}
-            w = weakest.get((label, dur)) or {}
+            w = by_group.get((label, dur)) or {}
             worst = ("-" if w.get("weakest_force_n") is None else
                      f"{w['weakest_force_n']:g} N at {w['weakest_direction_deg']:g}°, {w['weakest_liftoff']} lift-off")
             lines.append(f"| `{label}` | {dur:g} | " + " | ".join(_num(at.get(d), "g") for d in directions)
@@ -289,15 +300,15 @@ def push_table(push_summary: dict, labels: list[str]) -> str:
     return "\n".join(lines)
 
 
-def push_line(push_summary: dict, labels: list[str], s: HeadlineSettings) -> str:
+def push_line(weakest: list[dict], labels: list[str], s: HeadlineSettings) -> str:
     """One sentence per push duration: each controller's weakest survived push."""
-    weakest = {(w["controller"], w["duration_s"]): w for w in push_summary["weakest"]}
+    by_group = {(w["controller"], w["duration_s"]): w for w in weakest}
     n_dirs = len(push.parse_directions(s.push_directions))
     out = []
-    for dur in sorted({float(d) for d in s.push_durations.split(",") if d.strip()}):
+    for dur in sorted(set(numbers(s.push_durations))):
         parts = []
         for label in labels:
-            w = weakest.get((label, dur)) or {}
+            w = by_group.get((label, dur)) or {}
             parts.append(f"`{label}` " + ("-" if w.get("weakest_force_n") is None else
                                            f"{w['weakest_force_n']:g} N at {w['weakest_direction_deg']:g}°"))
         out.append(f"Largest {dur:g} s push survived at lift-off, walking at {s.push_speed_mps:g} m/s, in the weakest of "
@@ -325,18 +336,18 @@ def replace_block(text: str, block: str, start: str = MARK_START, end: str = MAR
     return f"{head}{start}\n{block.strip()}\n{end}{rest.split(end, 1)[1]}"
 
 
-def copy_figures(work: Path, out: Path, s: HeadlineSettings) -> list[Path]:
-    """The figures of the comparison and the push sweep, under names of the page's own."""
-    pairs = [(work / c / f, out / f"{Path(f).stem}_{c}.png") for c in CONDITIONS
-             for f in ("energy_models.png", "power.png", "speed_tracking.png")]
-    pairs += [(work / "push" / f"push_polar_{float(d):g}s.png", out / f"push_polar_{float(d):g}s.png")
-              for d in s.push_durations.split(",") if d.strip()]
-    copied = []
+COMPARISON_FIGURES = ("energy_models.png", "power.png", "speed_tracking.png")
+"""The comparison's figures that the page shows, per condition."""
+
+
+def copy_figures(comparisons: dict[str, compare.Comparison], sweep: push.PushSweep, out: Path) -> list[Path]:
+    """The figures of the comparisons and the push sweep, under names of the page's own."""
+    pairs = [(p, out / f"{p.stem}_{c}.png") for c, comparison in comparisons.items() for name in COMPARISON_FIGURES
+             for p in comparison.figures if p.name == name]
+    pairs += [(p, out / p.name) for p in sweep.figures]
     for src, dest in pairs:
-        if src.exists():
-            shutil.copyfile(src, dest)
-            copied.append(dest)
-    return copied
+        shutil.copyfile(src, dest)
+    return [dest for _, dest in pairs]
 
 
 def parse_args(argv):
@@ -346,19 +357,18 @@ def parse_args(argv):
     p.add_argument("--work", default="results/headline", help="folder of the runs (trials, traces, push tasks; resumable)")
     p.add_argument("--readme", default="README.md", help="README whose marked block gets the headline table ('' = none)")
     p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
-    for f in fields(HeadlineSettings):
-        p.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=f.default, help=f.metadata["help"])
+    add_options(p, HeadlineSettings)
     args = p.parse_args(argv)
-    args.settings = HeadlineSettings(**{f.name: getattr(args, f.name) for f in fields(HeadlineSettings)})
+    args.settings = settings_from(HeadlineSettings, args)
     return args
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        args = parse_args(argv)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    return run_command(lambda: make_page(parse_args(argv)))
+
+
+def make_page(args: argparse.Namespace) -> int:
+    """Run the comparisons and the push sweep, write the page and the README's block."""
     s, work, out = args.settings, Path(args.work), Path(args.out)
     readme = Path(args.readme) if args.readme else None
     if readme is not None:  # fail before an hour of runs, not after
@@ -371,55 +381,51 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     print(f"estimate: about {estimate_s(s, args.jobs) / 60:.0f} min on {_workers(args.jobs)} with a free core each",
           file=sys.stderr)
-    took, start = {}, time.monotonic()
+    took, start, comparisons = {}, time.monotonic(), {}
     for condition in CONDITIONS:
         t0 = time.monotonic()
-        if compare.main(s.compare_argv(condition, work / condition, args.jobs)) != 0:
-            return 2
+        comparisons[condition] = compare.run_comparison(s.compare_settings(condition, work / condition, args.jobs))
         took[f"comparison, {condition}"] = time.monotonic() - t0
     t0 = time.monotonic()
-    if push.main(s.push_argv(work / "push", args.jobs)) != 0:
-        return 2
+    sweep = push.run_push_sweep(s.push_settings(work / "push", args.jobs))
     took["push sweep"] = time.monotonic() - t0
     took["total"] = time.monotonic() - start
     took = runs_took(work / "took.json", took)
 
-    names = _names(s.controllers)
-    labels = [registry.split_label(n)[0] for n in names]
+    given = names(s.controllers)
+    labels = [registry.split_label(n)[0] for n in given]
     variants = [registry.split_label(n)[0] for n in s.variants]
-    speeds = {float(v) for v in s.speeds.split(",") if v.strip()}
-    measured = {c: [{k: math.nan if v is None else v for k, v in g.items()}  # summary.json writes NaN as null
-                    for g in json.loads((work / c / "summary.json").read_text())["groups"]
-                    if g["controller"] in labels + variants and g["speed_cmd_mps"] in speeds] for c in CONDITIONS}
+    speeds = set(numbers(s.speeds))
+    measured = {c: [g for g in comparisons[c].groups if g["controller"] in labels + variants and g["speed_cmd_mps"] in speeds]
+                for c in CONDITIONS}
     groups = {c: [g for g in rows if g["controller"] in labels] for c, rows in measured.items()}
-    push_summary = json.loads((work / "push" / "push.json").read_text())
     date = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     stamp = (f"Made by `python -m evaluation.headline` on {date} from {git_stamp()} in {took['total'] / 60:.1f} min "
              f"({_workers(args.jobs)})")
     tables = (headline_table(groups, labels), ratio_table(groups["nominal"], s.reference, band_in_cells=True),
-              push_line(push_summary, labels, s))
+              push_line(sweep.weakest, labels, s))
     default = registry.split_label(s.mpc_default)[0]
     best = best_variant_line(measured, default, variants, s.reference) if variants else ""
     page_link = f"[{out.as_posix()}/README.md]({out.as_posix()}/README.md)"
     block = readme_block(f"{stamp}; checkpoints, settings and figures: {page_link}.", *tables, s, best)
-    figures = copy_figures(work, out, s)
+    figures = copy_figures(comparisons, sweep, out)
     page = [
         "# Results", "", "Written by `python -m evaluation.headline`; never edit it by hand.", "",
         readme_block(f"{stamp}.", *tables, s, best), "",
         "## Settings", "", "```", *(f"{k} = {v}" for k, v in asdict(s).items()), "```", "",
-        "Commands it ran:", "", "```",
-        *(f"python -m evaluation.compare {' '.join(s.compare_argv(c, work / c, args.jobs))}" for c in CONDITIONS),
-        f"python -m evaluation.push {' '.join(s.push_argv(work / 'push', args.jobs))}", "```", "",
+        "What it ran (`evaluation.compare.run_comparison`, `evaluation.push.run_push_sweep`; the settings that differ "
+        "from their defaults):", "", "```",
+        *(f"run_comparison: {describe(comparisons[c].settings)}" for c in CONDITIONS),
+        f"run_push_sweep: {describe(sweep.settings)}", "```", "",
         "Time the runs took (a step resumed from `--work` keeps the time of the invocation that made its runs): "
         + ", ".join(f"{k} {v / 60:.1f} min" for k, v in took.items()) + ".", "",
-        "## Checkpoints and model", "", *checkpoint_lines(names),
+        "## Checkpoints and model", "", *checkpoint_lines(given),
         f"- robot model `{MODEL_FILE.relative_to(MODEL_FILE.parents[2]).as_posix()}`: digest `{model_digest(MODEL_FILE)}`", "",
         "## Energy models", "", compare.energy_models_text(), f"The actuator constants' sources: `sim/actuator.py` "
         f"({'the winding resistance is an estimate' if BEAR_KOALA.resistance_is_estimate else 'all published'}).", "",
     ]
     for c in CONDITIONS:
-        condition = json.loads((work / c / "summary.json").read_text())["condition"]
-        page += [f"## Every metric, `{c}` condition", "", f"Condition: `{json.dumps(condition)}`. Mean ± half-width "
+        page += [f"## Every metric, `{c}` condition", "", f"Condition: `{json.dumps(comparisons[c].condition)}`. Mean ± half-width "
                  "of the 95 % confidence interval over the runs that did not fall.", "",
                  "```", compare.format_table(measured[c]), "```", "", f"Power relative to `{s.reference}`:", "",
                  ratio_table(measured[c], s.reference), ""]
@@ -427,7 +433,7 @@ def main(argv: list[str] | None = None) -> int:
         page += ["## The best model-based variant", "", f"Nominal power relative to `{s.reference}` of `{default}` and, per "
                  "speed, of the variant with the least nominal power among those without a fall in either condition:", "",
                  best_variant_table(measured, default, variants, s.reference), ""]
-    page += ["## Push sweep", "", push_table(push_summary, labels), "", "## Figures", "",
+    page += ["## Push sweep", "", push_table(sweep.thresholds, sweep.weakest, labels), "", "## Figures", "",
              *(f"![{p.stem}]({p.name})" for p in figures), ""]
     write_text_atomic(out / "README.md", "\n".join(page))
     if readme is not None:

@@ -19,6 +19,7 @@ import sys
 import numpy as np
 
 from controllers import registry
+from evaluation.cli import DEFAULT_CONTROLLERS, names, text_of
 from sim.actuator import BEAR_KOALA, COPPER_LOSS_BAND, LEG_MOTORS, MOTOR_PEAK_TORQUE_NM, ActuatorElectrics, motor_over_limit, motor_torque_nm
 from sim.harness import EpisodeConfig, VelocityCommand, run_episode
 from sim.pushes import PushSpec
@@ -92,7 +93,7 @@ def limit_table(rows: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m evaluation.motor_power", description=__doc__.split("\n\n")[0])
-    p.add_argument("--controllers", default="mpc,ppo,eco", help="comma-separated controller names")
+    p.add_argument("--controllers", default=text_of(DEFAULT_CONTROLLERS), help="comma-separated controller names")
     p.add_argument("--speed", type=float, default=0.15, help="commanded forward speed [m/s]")
     p.add_argument("--duration", type=float, default=12.0, help="episode length [s]")
     p.add_argument("--warmup", type=float, default=2.0, help="seconds left out of the power means [s]")
@@ -103,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: need 0 <= --warmup < --duration, got {args.warmup} and {args.duration}", file=sys.stderr)
         return 2
     pushes = (PushSpec(force_n=args.push_n, direction_deg=args.push_deg, duration_s=0.1, at_s=4.0),) if args.push_n > 0 else ()
-    rows = [measure(c, args.speed, args.duration, args.warmup, pushes) for c in args.controllers.split(",") if c.strip()]
+    rows = [measure(c, args.speed, args.duration, args.warmup, pushes) for c in names(args.controllers)]
     for r in rows:
         if r["fell"]:
             print(f"note: `{r['controller']}` fell at {r['duration_s']:.2f} s", file=sys.stderr)

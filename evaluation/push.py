@@ -26,28 +26,33 @@ directions, the engine when it is not MuJoCo (--engine drake); for a refinement 
 bracket and --refine-deg); a re-run with the same --out
 runs only the tasks whose key is not there. push.json / push.csv are rebuilt from all stored
 tasks made with the request's settings.
+
+As a library: ``run_push_sweep(PushSweepSettings(out=..., controllers=("eco",)))`` -> :class:`PushSweep`.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import math
 import re
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
-from functools import lru_cache, partial
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Callable
 
-from tqdm import tqdm
-
 from controllers.registry import split_label
-from evaluation.trials import (
-    default_jobs, digest, engine_identity, load_records, worker_context, write_json_atomic, write_text_atomic,
+from evaluation.cli import (
+    DEFAULT_CONTROLLERS, MAX_PUSH_FORCE_N, UsageError, check_engine, check_out_dir, controller_fingerprints, names,
+    numbers, option, parser_for, run_command, settings_from, text_of,
 )
+from evaluation.parallel import EXECUTORS, default_jobs, run_parallel
+from evaluation.trials import (
+    StoredTask, current_fingerprints, digest, load_records, summary_records, with_engine, write_json_atomic,
+)
+from sim.files import write_text_atomic
+from sim.harness import ENGINES
 
 DIRECTIONS_DEG = tuple(range(0, 360, 45))
 MOMENTS = ("liftoff_left", "liftoff_right")
@@ -62,13 +67,13 @@ GOLDEN = (3.0 - math.sqrt(5.0)) / 2.0
 
 
 @dataclass(frozen=True)
-class PushTask:
+class PushTask(StoredTask):
     controller: str
     duration_s: float
     moment: str
     speed_mps: float
     warmup_s: float = 2.0
-    max_force_n: float = 300.0
+    max_force_n: float = MAX_PUSH_FORCE_N
     resolution_n: float = 1.0
     seed: int = 0
     directions_deg: tuple = DIRECTIONS_DEG
@@ -78,20 +83,8 @@ class PushTask:
     """Physics engine of every trial (:data:`sim.harness.ENGINES`)."""
 
     def identity(self) -> dict:
-        """The task's fields, the engine as :func:`evaluation.trials.engine_identity` (left out for
-        MuJoCo: MuJoCo tasks keep the keys they had before a second engine)."""
-        out = asdict(self)
-        engine = engine_identity(self.engine)
-        if engine is None:
-            del out["engine"]
-        else:
-            out["engine"] = engine
-        return out
-
-    @property
-    def key(self) -> str:
-        """Identity of the task: a digest of everything that changes its result."""
-        return digest(self.identity())
+        """The task's fields, the engine as :func:`evaluation.trials.with_engine` gives it."""
+        return with_engine(asdict(self), self.engine)
 
     @property
     def settings_key(self) -> str:
@@ -183,23 +176,28 @@ def evenly_spaced(count: int) -> tuple[float, ...]:
 
 def parse_directions(text: str) -> tuple[float, ...]:
     """--directions: an integer N (N evenly spaced directions from 0 deg) or comma-separated angles
-    in [0, 360) deg (one angle: ``90,`` or ``90.0``). Raises argparse.ArgumentTypeError."""
+    in [0, 360) deg (one angle: ``90,`` or ``90.0``). Raises ValueError."""
     if re.fullmatch(r"\s*\d+\s*", text):
         count = int(text)
         if not 1 <= count <= MAX_DIRECTIONS:
-            raise argparse.ArgumentTypeError(f"a count of directions must be 1 to {MAX_DIRECTIONS}, got {count} "
-                                             f"(one angle: --directions {count}.0)")
+            raise ValueError(f"a count of directions must be 1 to {MAX_DIRECTIONS}, got {count} "
+                             f"(one angle: --directions {count}.0)")
         return evenly_spaced(count)
     try:
         angles = tuple(float(x) for x in text.split(",") if x.strip())
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a count (e.g. 16) or comma-separated angles in degrees "
-                                         f"(e.g. 0,90,180,270), got {text!r}")
-    if not angles or not all(math.isfinite(a) and 0 <= a < 360 for a in angles):
-        raise argparse.ArgumentTypeError(f"angles must be finite and in [0, 360) degrees, got {text!r}")
-    if len(set(angles)) < len(angles):
-        raise argparse.ArgumentTypeError(f"angles must not repeat, got {text!r}")
+        raise ValueError(f"expected a count (e.g. 16) or comma-separated angles in degrees (e.g. 0,90,180,270), "
+                         f"got {text!r}") from None
+    check_directions(angles)
     return angles
+
+
+def check_directions(angles_deg: tuple[float, ...]) -> None:
+    """At least one direction, each finite and in [0, 360) deg, none twice (a ValueError otherwise)."""
+    if not angles_deg or not all(math.isfinite(a) and 0 <= a < 360 for a in angles_deg):
+        raise ValueError(f"angles must be finite and in [0, 360) degrees, got {text_of(angles_deg)!r}")
+    if len(set(angles_deg)) < len(angles_deg):
+        raise ValueError(f"angles must not repeat, got {text_of(angles_deg)!r}")
 
 
 def parse_refine_deg(text: str) -> float:
@@ -207,11 +205,14 @@ def parse_refine_deg(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of degrees (e.g. 5), got {text!r}")
-    if value != 0 and not (math.isfinite(value) and MIN_REFINE_DEG <= value < 360):
-        raise argparse.ArgumentTypeError(f"must be 0 (grid only) or an angle in [{MIN_REFINE_DEG:g}, 360) degrees, "
-                                         f"got {text!r}")
+        raise ValueError(f"expected a number of degrees (e.g. 5), got {text!r}") from None
+    check_refine_deg(value)
     return value
+
+
+def check_refine_deg(value: float) -> None:
+    if value != 0 and not (math.isfinite(value) and MIN_REFINE_DEG <= value < 360):
+        raise ValueError(f"must be 0 (grid only) or an angle in [{MIN_REFINE_DEG:g}, 360) degrees, got {value:g}")
 
 
 def norm_deg(angle_deg: float) -> float:
@@ -300,7 +301,7 @@ def grid_bracket(directions_deg, weakest_deg: float) -> tuple[float, float]:
 
 
 @dataclass(frozen=True)
-class RefineTask:
+class RefineTask(StoredTask):
     """The angle search of one (controller, duration) around its weakest grid direction."""
     grid: PushTask
     """The grid task of the weaker lift-off moment: controller, moment and every bisection setting."""
@@ -311,9 +312,8 @@ class RefineTask:
     """The grid's weakest threshold (at mid_deg, grid.moment)."""
     refine_deg: float
 
-    @property
-    def key(self) -> str:
-        return digest({"refine": {**asdict(self), "grid": self.grid.identity()}})
+    def identity(self) -> dict:
+        return {"refine": {**asdict(self), "grid": self.grid.identity()}}
 
     @property
     def settings_key(self) -> str:
@@ -547,62 +547,6 @@ def polar_plot(rows: list[dict], duration_s: float, path: Path, max_force_n: flo
     return path
 
 
-def execute(tasks: list, *, executor: str, jobs: int, ray_address: str | None, on_result,
-            desc: str = "push sweep") -> None:
-    """Run the tasks (grid or refinement); the bar counts bisection trials (a task's unused budget
-    is added when it ends), so that its ETA follows the work, not the few tasks."""
-    if not tasks:
-        return
-    budget = {t.key: trial_budget(t) for t in tasks}
-    bar = tqdm(total=sum(budget.values()), desc=desc, unit="trial")
-
-    def finished(result: dict, trials_ticked: int) -> None:
-        bar.update(max(0, budget[result["key"]] - trials_ticked))
-        on_result(result)
-
-    if executor == "ray":
-        try:
-            import ray
-        except ImportError:
-            raise SystemExit("error: --executor ray needs Ray: pip install 'bruce-eco[ray]' (or pip install ray)")
-        ray.init(address=ray_address, ignore_reinit_error=True)
-        remote = ray.remote(run_any)
-        pending = {remote.remote(t): t for t in tasks}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                pending.pop(ref)
-                finished(ray.get(ref), 0)
-    elif jobs <= 1:
-        for t in tasks:
-            result = run_any(t, bar.update)
-            finished(result, min(result["trials"], budget[t.key]))
-    else:
-        import queue
-        import threading
-
-        manager = worker_context().Manager()
-        progress, stop = manager.Queue(), threading.Event()
-
-        def drain():
-            while not stop.is_set():
-                try:
-                    bar.update(progress.get(timeout=0.2))
-                except queue.Empty:
-                    pass
-
-        reader = threading.Thread(target=drain, daemon=True)
-        reader.start()
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=worker_context()) as pool:
-            for fut in as_completed([pool.submit(run_any, t, partial(progress.put, 1)) for t in tasks]):
-                result = fut.result()
-                finished(result, min(result["trials"], budget[result["key"]]))
-        stop.set()
-        reader.join()
-        manager.shutdown()
-    bar.close()
-
-
 def _cell(value, fmt: str = ">6.0f") -> str:
     return f"{'-':>6}" if value is None else f"{value:{fmt}}"
 
@@ -638,127 +582,159 @@ def print_table(rows: list[dict], weakest: list[dict], names, durations, directi
               f"{refined}; mirror check: {mirror}")
 
 
-def main(argv=None) -> int:
-    from evaluation.compare import (
-        UsageError, check_engine, check_out_dir, current_fingerprints, parse_controllers, summary_records,
-    )
-    from sim.harness import ENGINES
+@dataclass(frozen=True)
+class PushSweepSettings:
+    """One push sweep; each field is a flag of ``python -m evaluation.push``, its help the field's."""
 
-    p = argparse.ArgumentParser(prog="python -m evaluation.push", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--controllers", default="mpc,ppo,eco",
-                   help="comma-separated controller names (as in evaluation.compare), or NAME=CHECKPOINT")
-    p.add_argument("--speed", type=float, default=0.1, help="walking speed command [m/s]")
-    p.add_argument("--durations", default="0.1", help="push durations [s], comma-separated")
-    p.add_argument("--max-force", type=float, default=300.0, help="upper end of the bisection [N]")
-    p.add_argument("--resolution", type=float, default=1.0, help="bisection resolution [N]")
-    p.add_argument("--warmup", type=float, default=2.0, help="walk this long before the push moment [s]")
-    p.add_argument("--directions", default="8",
-                   help="push directions (0° = forward, counter-clockwise): an integer N = N evenly spaced from 0° "
-                        "(16 = every 22.5°), or comma-separated angles in [0, 360) [deg] (one angle: 90.0)")
-    p.add_argument("--refine-deg", default="0",
-                   help="after the grid, search in angle between the weakest grid direction's two neighbours (at its "
-                        f"weaker lift-off foot) until the bracket is this wide [deg], at least {MIN_REFINE_DEG:g}; "
-                        "0 = grid only")
-    p.add_argument("--seed", type=int, default=0, help="seed of the walking episode before the push")
-    p.add_argument("--engine", choices=ENGINES, default="mujoco", help="physics engine (as in evaluation.compare)")
-    p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
-    p.add_argument("--executor", choices=("local", "ray"), default="local", help="local process pool or a Ray cluster")
-    p.add_argument("--ray-address", default=None, help="ray.init(address=...) (default: start or join a local Ray)")
-    p.add_argument("--out", required=True, help="output folder (resumable: finished tasks are kept)")
-    args = p.parse_args(argv)
+    out: Path = field(metadata=option("output folder (resumable: finished tasks are kept)", parse=Path))
+    controllers: tuple[str, ...] = field(default=DEFAULT_CONTROLLERS, metadata=option(
+        "comma-separated controller names (as in evaluation.compare), or NAME=CHECKPOINT", parse=names))
+    speed_mps: float = field(default=0.1, metadata=option("walking speed command [m/s]", flag="--speed"))
+    durations_s: tuple[float, ...] = field(default=(0.1,), metadata=option(
+        "push durations [s], comma-separated", flag="--durations", parse=numbers))
+    max_force_n: float = field(default=MAX_PUSH_FORCE_N, metadata=option("upper end of the bisection [N]",
+                                                                         flag="--max-force"))
+    resolution_n: float = field(default=1.0, metadata=option("bisection resolution [N]", flag="--resolution"))
+    warmup_s: float = field(default=2.0, metadata=option("walk this long before the push moment [s]", flag="--warmup"))
+    directions_deg: tuple[float, ...] = field(default=evenly_spaced(8), metadata=option(
+        "push directions (0° = forward, counter-clockwise): an integer N = N evenly spaced from 0° (16 = every "
+        "22.5°), or comma-separated angles in [0, 360) [deg] (one angle: 90.0)", flag="--directions",
+        parse=parse_directions, default_text="8"))
+    refine_deg: float = field(default=0.0, metadata=option(
+        "after the grid, search in angle between the weakest grid direction's two neighbours (at its weaker lift-off "
+        f"foot) until the bracket is this wide [deg], at least {MIN_REFINE_DEG:g}; 0 = grid only",
+        parse=parse_refine_deg))
+    seed: int = field(default=0, metadata=option("seed of the walking episode before the push"))
+    engine: str = field(default="mujoco", metadata=option("physics engine (as in evaluation.compare)", choices=ENGINES))
+    jobs: int = field(default_factory=default_jobs, metadata=option("worker processes"))
+    executor: str = field(default="local", metadata=option("local process pool or a Ray cluster", choices=EXECUTORS))
+    ray_address: str | None = field(default=None, metadata=option(
+        "ray.init(address=...) (default: start or join a local Ray)"))
 
-    def fail(msg: str) -> int:
-        print(f"error: {msg}", file=sys.stderr)
-        return 2
+    def __post_init__(self):
+        try:
+            check_directions(self.directions_deg)
+        except ValueError as exc:
+            raise UsageError(f"--directions: {exc}") from None
+        try:
+            check_refine_deg(self.refine_deg)
+        except ValueError as exc:
+            raise UsageError(f"--refine-deg: {exc}") from None
+        if not self.durations_s or not all(math.isfinite(d) and 0 < d <= 5.0 for d in self.durations_s):
+            raise UsageError(f"--durations must be finite push lengths in (0, 5] s, got {text_of(self.durations_s)!r}")
+        if not all(math.isfinite(v) and v > 0 for v in (self.max_force_n, self.resolution_n)) \
+                or self.resolution_n > self.max_force_n:
+            raise UsageError(f"--max-force and --resolution must be finite, positive and resolution <= max-force, "
+                             f"got {self.max_force_n} and {self.resolution_n}")
+        if not math.isfinite(self.speed_mps) or abs(self.speed_mps) > 1.0:
+            raise UsageError(f"--speed must be a finite speed within +-1 m/s, got {self.speed_mps}")
+        if not math.isfinite(self.warmup_s) or self.warmup_s < 0:
+            raise UsageError(f"--warmup must be a finite, non-negative number of seconds, got {self.warmup_s}")
+        if self.jobs < 1 or self.engine not in ENGINES:
+            raise UsageError(f"--jobs must be at least 1 and --engine one of {', '.join(ENGINES)}")
 
-    try:
-        names, fingerprints = parse_controllers(args.controllers)
-        check_engine(args.engine)
-    except UsageError as exc:
-        return fail(str(exc))
-    try:
-        directions = parse_directions(args.directions)
-    except argparse.ArgumentTypeError as exc:
-        return fail(f"--directions: {exc}")
-    try:
-        args.refine_deg = parse_refine_deg(args.refine_deg)
-    except argparse.ArgumentTypeError as exc:
-        return fail(f"--refine-deg: {exc}")
-    try:
-        durations = [float(x) for x in args.durations.split(",") if x.strip()]
-    except ValueError:
-        return fail("--durations must be comma-separated numbers (e.g. --durations 0.1,0.2)")
-    if not durations or not all(math.isfinite(d) and 0 < d <= 5.0 for d in durations):
-        return fail(f"--durations must be finite push lengths in (0, 5] s, got {args.durations!r}")
-    if not all(math.isfinite(v) and v > 0 for v in (args.max_force, args.resolution)) or args.resolution > args.max_force:
-        return fail(f"--max-force and --resolution must be finite, positive and resolution <= max-force, "
-                    f"got {args.max_force} and {args.resolution}")
-    if not math.isfinite(args.speed) or abs(args.speed) > 1.0:
-        return fail(f"--speed must be a finite speed within +-1 m/s, got {args.speed}")
-    if not math.isfinite(args.warmup) or args.warmup < 0:
-        return fail(f"--warmup must be a finite, non-negative number of seconds, got {args.warmup}")
-    out = Path(args.out)
-    try:
-        check_out_dir(out)
-    except UsageError as exc:
-        return fail(str(exc))
+    @property
+    def labels(self) -> list[str]:
+        return [split_label(n)[0] for n in self.controllers]
+
+
+@dataclass(frozen=True)
+class PushSweep:
+    """What :func:`run_push_sweep` measured: every stored task made with its settings, summarized."""
+
+    settings: PushSweepSettings
+    out: Path
+    tasks: list[dict]
+    """The task records (grid and refinement) of the summary, as in push.json's ``tasks``."""
+    thresholds: list[dict]
+    """Per (controller, duration, direction, source) the thresholds at each moment (:func:`summarize`)."""
+    weakest: list[dict]
+    """Per (controller, duration) the weakest direction and the mirror check (:func:`weakest_summary`)."""
+    figures: tuple[Path, ...]
+
+    @property
+    def requested_weakest(self) -> list[dict]:
+        """``weakest`` of the settings' controllers and durations (the folder may hold others)."""
+        return [w for w in self.weakest if w["controller"] in self.settings.labels
+                and w["duration_s"] in self.settings.durations_s]
+
+
+def run_push_sweep(settings: PushSweepSettings, run_missing: bool = True) -> PushSweep:
+    """Run the tasks of ``settings`` that its folder does not hold yet (the grid, then with
+    ``refine_deg`` the angle search of each weakest direction), then rebuild push.json, push.csv
+    and the polar plots from every stored task made with these settings (``run_missing=False``:
+    run nothing, summarize what is stored). Bad controllers are a UsageError before anything is
+    written."""
+    fingerprints = controller_fingerprints(settings.controllers)
+    check_engine(settings.engine)
+    out = Path(settings.out)
+    check_out_dir(out)
     (out / "tasks").mkdir(exist_ok=True)
-
-    tasks = [PushTask(c, d, m, args.speed, args.warmup, args.max_force, args.resolution, args.seed, directions,
-                      fingerprints[c], args.engine) for c in names for d in durations for m in MOMENTS]
+    s = settings
+    tasks = [PushTask(c, d, m, s.speed_mps, s.warmup_s, s.max_force_n, s.resolution_n, s.seed, s.directions_deg,
+                      fingerprints[c], s.engine) for c in s.controllers for d in s.durations_s for m in MOMENTS]
     stored = load_records(out / "tasks", "key")
     todo = [t for t in tasks if t.key not in stored]
     if len(todo) < len(tasks):
         print(f"resuming: {len(tasks) - len(todo)} of {len(tasks)} tasks already in {out}", file=sys.stderr)
-    settings = tasks[0].settings_key
-    refine_settings = refine_settings_key(settings, args.refine_deg) if args.refine_deg else None
+    settings_key = tasks[0].settings_key
+    refine_settings = refine_settings_key(settings_key, s.refine_deg) if s.refine_deg else None
     current = current_fingerprints(stored, fingerprints)
-    other = [r for r in stored.values() if r.get("settings_key") not in (settings, refine_settings)]
+    other = [r for r in stored.values() if r.get("settings_key") not in (settings_key, refine_settings)]
     if other:
         print(f"note: {len(other)} tasks in {out}/tasks were made with other settings (speed, directions, force "
               f"range, warm-up, seed, refinement); kept on disk, left out of push.json", file=sys.stderr)
     refine_keys: list[str] = []  # the refinements planned from this grid (none before it is done)
 
     def matching() -> list[dict]:
-        grid = [r for r in summary_records(stored, settings, current) if r.get("kind") != "refine"]
+        grid = [r for r in summary_records(stored, settings_key, current) if r.get("kind") != "refine"]
         return grid + [stored[k] for k in refine_keys if k in stored]
 
-    def on_result(r: dict) -> None:
+    def on_result(task, r: dict) -> None:
         if r["error"] is None:  # failed tasks are reported, and tried again by the next run
             write_json_atomic(out / "tasks" / f"{r['key']}.json", r)
         stored[r["key"]] = r
-        write_outputs(out, matching(), args.refine_deg)
+        write_outputs(out, matching(), s.refine_deg)
 
-    execute(todo, executor=args.executor, jobs=args.jobs, ray_address=args.ray_address, on_result=on_result)
-    if args.refine_deg:
+    def execute(todo: list, desc: str) -> None:
+        run_parallel(run_any, todo if run_missing else [], jobs=s.jobs, executor=s.executor, ray_address=s.ray_address, desc=desc,
+                     unit="trial", weight=trial_budget, on_result=on_result)
+
+    execute(todo, "push sweep")
+    if s.refine_deg:
         grid_tasks = {t.key: t for t in map(grid_task_of, matching())}  # stored controllers too, as in push.json
         grid_tasks.update((t.key, t) for t in tasks)
-        planned = plan_refinements(list(grid_tasks.values()), stored, args.refine_deg)
+        planned = plan_refinements(list(grid_tasks.values()), stored, s.refine_deg)
         refine_keys.extend(t.key for t in planned)
-        refinements = [t for t in planned if t.grid.controller in names and t.grid.duration_s in durations]
+        refinements = [t for t in planned if t.grid.controller in s.controllers and t.grid.duration_s in s.durations_s]
         todo = [t for t in refinements if t.key not in stored]
         if len(todo) < len(refinements):
             print(f"resuming: {len(refinements) - len(todo)} of {len(refinements)} refinements already in {out}",
                   file=sys.stderr)
-        if len(refinements) < len(names) * len(durations):
-            print(f"note: {len(names) * len(durations) - len(refinements)} (controller, duration) left unrefined: "
-                  f"a grid task failed", file=sys.stderr)
-        execute(todo, executor=args.executor, jobs=args.jobs, ray_address=args.ray_address, on_result=on_result,
-                desc="refine")
+        if len(refinements) < len(s.controllers) * len(s.durations_s):
+            print(f"note: {len(s.controllers) * len(s.durations_s) - len(refinements)} (controller, duration) left "
+                  "unrefined: a grid task failed", file=sys.stderr)
+        execute(todo, "refine")
     results = matching()
-    rows, weakest = write_outputs(out, results, args.refine_deg)
-    for d in durations:
-        polar_plot(rows, d, out / f"push_polar_{d:g}s.png", args.max_force, weakest)
-    labels = [split_label(n)[0] for n in names]
-    print_table(rows, [w for w in weakest if w["controller"] in labels and w["duration_s"] in durations],
-                labels, durations, directions)
-    for r in results:
-        if r["error"]:
-            print(f"failed: {r['key']}: {r['error']}", file=sys.stderr)
-    print(f"results written to {out}/ (push.json, push.csv, push_polar_*.png); survival = no fall within "
-          f"{SURVIVAL_S:g} s after the push ends")
-    return 0
+    rows, weakest = write_outputs(out, results, s.refine_deg)
+    figures = tuple(polar_plot(rows, d, out / f"push_polar_{d:g}s.png", s.max_force_n, weakest) for d in s.durations_s)
+    return PushSweep(settings, out, results, rows, weakest, figures)
+
+
+def main(argv=None) -> int:
+    def body() -> int:
+        p = parser_for("python -m evaluation.push", __doc__, PushSweepSettings)
+        sweep = run_push_sweep(settings_from(PushSweepSettings, p.parse_args(argv)))
+        s = sweep.settings
+        print_table(sweep.thresholds, sweep.requested_weakest, s.labels, s.durations_s, s.directions_deg)
+        for r in sweep.tasks:
+            if r["error"]:
+                print(f"failed: {r['key']}: {r['error']}", file=sys.stderr)
+        print(f"results written to {sweep.out}/ (push.json, push.csv, push_polar_*.png); survival = no fall within "
+              f"{SURVIVAL_S:g} s after the push ends")
+        return 0
+
+    return run_command(body)
 
 
 if __name__ == "__main__":

@@ -14,23 +14,28 @@ reruns only trials whose settings or checkpoints changed), and the physics each 
 with is recorded in it. Writes summary.json, table.md (falls, speed, power per controller and
 condition) and one heat-map figure per controller (fall rate and speed error per condition).
 ``--engine drake`` runs every trial in Drake (:mod:`sim.drake_engine`), refusing in one line a
-variation it does not simulate.
+variation it does not simulate. As a library: ``run_robustness(RobustnessSettings(...))`` ->
+:class:`Robustness`.
 """
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import math
 import sys
-from datetime import datetime
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from controllers import registry
-from evaluation.compare import UsageError, check_engine, check_out_dir, parse_controllers
-from evaluation.trials import TrialSpec, clean_floats, default_jobs, load_trials, run_trials, write_json_atomic, write_text_atomic
+from evaluation.cli import (
+    DEFAULT_CONTROLLERS, UsageError, check_engine, controller_fingerprints, names, option, output_folder, parser_for,
+    run_command, settings_from,
+)
+from evaluation.parallel import default_jobs, run_parallel
+from evaluation.trials import TrialSpec, clean_floats, load_trials, run_trial, write_json_atomic
+from sim.files import write_text_atomic
 from sim.harness import ENGINES
 from sim.physics import PhysicsVariation, parse_variation, variation_names
 
@@ -58,51 +63,71 @@ def condition_label(changes: dict) -> str:
                                                    for k, v in changes.items())
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m evaluation.robustness", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-                                epilog="variation names: " + ", ".join(variation_names()))
-    p.add_argument("--controllers", default="mpc,ppo,eco",
-                   help=f"comma-separated names ({', '.join(registry.available())} or NAME=CHECKPOINT)")
-    p.add_argument("--speed", type=float, default=0.15, help="commanded forward speed [m/s]")
-    p.add_argument("--runs", type=int, default=5, help="repeated runs per controller and condition")
-    p.add_argument("--duration", type=float, default=20.0, help="episode length [s], warm-up included")
-    p.add_argument("--warmup", type=float, default=2.0, help="seconds excluded from the metrics")
-    p.add_argument("--seed", type=int, default=0, help="seed of run 0 (run r uses seed + r)")
-    p.add_argument("--vary", action="append", default=[], metavar="NAME=V1,V2",
-                   help="a physics variation and its values (repeatable; see the names below)")
-    p.add_argument("--grid", action="store_true", help="every combination of the variations, not one at a time")
-    p.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes")
-    p.add_argument("--engine", choices=ENGINES, default="mujoco",
-                   help="physics engine (as in evaluation.compare); drake refuses the variations it does not simulate")
-    p.add_argument("--out", default=None, help="output folder (default: results/robustness-<timestamp>)")
-    args = p.parse_args(argv)
-    try:
-        args.variations = [parse_variation(v) for v in args.vary]
-        args.conditions = conditions(args.variations, args.grid)
-    except (ValueError, TypeError) as exc:
-        raise UsageError(str(exc))
-    args.controller_names, args.fingerprints = parse_controllers(args.controllers)
-    check_engine(args.engine)
-    if args.engine == "drake":
-        from sim.drake_engine import check_supported
+def parse_variations(texts: list[str]) -> tuple[tuple[str, tuple], ...]:
+    """``--vary NAME=V1,V2`` options -> (name, values) per variation."""
+    return tuple((name, tuple(values)) for name, values in map(parse_variation, texts))
 
+
+@dataclass(frozen=True)
+class RobustnessSettings:
+    """One robustness grid; each field is a flag of ``python -m evaluation.robustness``, its help the field's."""
+
+    controllers: tuple[str, ...] = field(default=DEFAULT_CONTROLLERS, metadata=option(
+        "comma-separated names ({available} or NAME=CHECKPOINT)", parse=names))
+    speed_mps: float = field(default=0.15, metadata=option("commanded forward speed [m/s]", flag="--speed"))
+    runs: int = field(default=5, metadata=option("repeated runs per controller and condition"))
+    duration_s: float = field(default=20.0, metadata=option("episode length [s], warm-up included", flag="--duration"))
+    warmup_s: float = field(default=2.0, metadata=option("seconds excluded from the metrics", flag="--warmup"))
+    seed: int = field(default=0, metadata=option("seed of run 0 (run r uses seed + r)"))
+    variations: tuple[tuple[str, tuple], ...] = field(default=(), metadata=option(
+        "a physics variation and its values (repeatable; see the names below)", flag="--vary", parse=parse_variations,
+        action="append", metavar="NAME=V1,V2"))
+    """(field of :class:`sim.physics.PhysicsVariation`, its values) per variation."""
+    grid: bool = field(default=False, metadata=option("every combination of the variations, not one at a time"))
+    jobs: int = field(default_factory=default_jobs, metadata=option("worker processes"))
+    engine: str = field(default="mujoco", metadata=option(
+        "physics engine (as in evaluation.compare); drake refuses the variations it does not simulate", choices=ENGINES))
+    out: Path | None = field(default=None, metadata=option("output folder (default: results/robustness-<timestamp>)",
+                                                           parse=Path))
+
+    def __post_init__(self):
         try:
-            for changes in args.conditions:
-                check_supported(PhysicsVariation(**changes))
-        except ValueError as exc:
-            raise UsageError(f"--vary: {exc}")
-    if not math.isfinite(args.speed) or abs(args.speed) > 1.0:
-        raise UsageError(f"--speed must be a finite speed within +-1 m/s, got {args.speed}")
-    if not (math.isfinite(args.duration) and args.duration > 0) or not 0 <= args.warmup < args.duration:
-        raise UsageError(f"--duration must be positive and --warmup in [0, duration), got {args.duration}, {args.warmup}")
-    if args.runs < 1 or args.jobs < 1:
-        raise UsageError("--runs and --jobs must be at least 1")
-    if args.out is None:
-        args.out = str(Path("results") / f"robustness-{datetime.now().strftime('%Y%m%d-%H%M%S')}")
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    check_out_dir(Path(args.out))
-    return args
+            changes = self.conditions
+        except (ValueError, TypeError) as exc:
+            raise UsageError(str(exc)) from None
+        if self.engine == "drake":
+            from sim.drake_engine import check_supported
+
+            try:
+                for c in changes:
+                    check_supported(PhysicsVariation(**c))
+            except ValueError as exc:
+                raise UsageError(f"--vary: {exc}") from None
+        if not math.isfinite(self.speed_mps) or abs(self.speed_mps) > 1.0:
+            raise UsageError(f"--speed must be a finite speed within +-1 m/s, got {self.speed_mps}")
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0) or not 0 <= self.warmup_s < self.duration_s:
+            raise UsageError(f"--duration must be positive and --warmup in [0, duration), got {self.duration_s}, "
+                             f"{self.warmup_s}")
+        if self.runs < 1 or self.jobs < 1:
+            raise UsageError("--runs and --jobs must be at least 1")
+
+    @property
+    def conditions(self) -> list[dict]:
+        """The physics changes to run (:func:`conditions`)."""
+        return conditions([(n, list(v)) for n, v in self.variations], self.grid)
+
+
+@dataclass(frozen=True)
+class Robustness:
+    """What :func:`run_robustness` measured."""
+
+    settings: RobustnessSettings
+    out: Path
+    rows: list[dict]
+    """Per controller and condition: runs, falls, failures, mean speed, power and CoT (:func:`summarize`)."""
+    trials: list[dict]
+    """The trial records of the request."""
+    figures: tuple[Path, ...]
 
 
 def summarize(records: list[dict], controllers: list[str], conds: list[dict], speed: float) -> list[dict]:
@@ -226,30 +251,32 @@ def first_falls(rows: list[dict], controllers: list[str]) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    try:
-        args = parse_args(argv)
-    except UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
+def run_robustness(settings: RobustnessSettings, run_missing: bool = True) -> Robustness:
+    """Run the trials of ``settings`` that its folder does not hold yet (``run_missing=False``:
+    none); write summary.json, table.md and the heat maps from the request's stored trials. Bad
+    controllers are a UsageError before anything is written."""
+    s = settings
+    fingerprints = controller_fingerprints(s.controllers)
+    check_engine(s.engine)
+    out = output_folder(s.out, "robustness")
     (out / "trials").mkdir(exist_ok=True)
+    conds = s.conditions
     # controllers interleaved, so that the progress bar's rate (and ETA) is not that of the slowest first
-    specs = [TrialSpec(controller=ctrl, speed_cmd_mps=args.speed, run=run, seed=args.seed + run, duration_s=args.duration,
-                       warmup_s=args.warmup, fingerprint=args.fingerprints[ctrl], physics=changes, engine=args.engine)
-             for changes in args.conditions for run in range(args.runs) for ctrl in args.controller_names]
+    specs = [TrialSpec(controller=ctrl, speed_cmd_mps=s.speed_mps, run=run, seed=s.seed + run, duration_s=s.duration_s,
+                       warmup_s=s.warmup_s, fingerprint=fingerprints[ctrl], physics=changes, engine=s.engine)
+             for changes in conds for run in range(s.runs) for ctrl in s.controllers]
     stored = load_trials(out / "trials")
-    todo = [s for s in specs if s.key not in stored]
-    if len(todo) < len(specs):
+    todo = [spec for spec in specs if spec.key not in stored] if run_missing else []
+    if run_missing and len(todo) < len(specs):
         print(f"resuming: {len(specs) - len(todo)} of {len(specs)} trials already in {out}", file=sys.stderr)
 
     def current() -> list[dict]:
-        return [stored[s.key] for s in specs if s.key in stored]
+        return [stored[spec.key] for spec in specs if spec.key in stored]
 
     def write(records):
-        rows = summarize(records, args.controller_names, args.conditions, args.speed)
-        write_json_atomic(out / "summary.json", {"speed_cmd_mps": args.speed, "runs": args.runs,
-                                                 "duration_s": args.duration, "rows": rows, "trials": records})
+        rows = summarize(records, list(s.controllers), conds, s.speed_mps)
+        write_json_atomic(out / "summary.json", {"speed_cmd_mps": s.speed_mps, "runs": s.runs,
+                                                 "duration_s": s.duration_s, "rows": rows, "trials": records})
         write_text_atomic(out / "table.md", "# Robustness\n\n" + format_table(rows) + "\n")
         return rows
 
@@ -258,17 +285,28 @@ def main(argv=None) -> int:
         stored[spec.key] = clean_floats(record)
         write(current())
 
-    run_trials(todo, jobs=args.jobs, desc="robustness", on_result=on_result)
-    rows = write(current())
-    figures = heatmaps(rows, args.controller_names, out)
-    if args.grid and len(args.variations) == 2:
-        figures += grid_heatmaps(rows, args.controller_names, args.variations, out)
+    run_parallel(run_trial, todo, jobs=s.jobs, desc="robustness", unit="trial", on_result=on_result)
+    records = current()
+    rows = write(records)
+    figures = heatmaps(rows, list(s.controllers), out)
+    if s.grid and len(s.variations) == 2:
+        figures += grid_heatmaps(rows, list(s.controllers), [(n, list(v)) for n, v in s.variations], out)
     with open(out / "table.md", "a") as fh:
-        fh.write("\n" + first_falls(rows, args.controller_names) + "\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in figures))
-    print(format_table(rows))
-    print(first_falls(rows, args.controller_names))
-    print(f"results written to {out}/ (summary.json, table.md, {', '.join(p.name for p in figures)})")
-    return 0
+        fh.write("\n" + first_falls(rows, list(s.controllers)) + "\n\n" + "".join(f"![{p.stem}]({p.name})\n" for p in figures))
+    return Robustness(settings, out, rows, records, tuple(figures))
+
+
+def main(argv=None) -> int:
+    def body() -> int:
+        p = parser_for("python -m evaluation.robustness", __doc__, RobustnessSettings,
+                       epilog="variation names: " + ", ".join(variation_names()), available=", ".join(registry.available()))
+        result = run_robustness(settings_from(RobustnessSettings, p.parse_args(argv)))
+        print(format_table(result.rows))
+        print(first_falls(result.rows, list(result.settings.controllers)))
+        print(f"results written to {result.out}/ (summary.json, table.md, {', '.join(p.name for p in result.figures)})")
+        return 0
+
+    return run_command(body)
 
 
 if __name__ == "__main__":

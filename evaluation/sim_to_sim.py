@@ -2,12 +2,13 @@
 
     python -m evaluation.sim_to_sim --work results/sim_to_sim --out docs/sim_to_sim.md
 
-Runs, into ``--work`` (resumable: each part is an ordinary resumable run of its own command):
-``compare-<engine>/``: :mod:`evaluation.compare` of every controller at 0.10 / 0.15 / 0.20 m/s
-(``--runs`` nominal runs of ``--duration`` s, every run's record kept), and ``push-<engine>/``:
-:mod:`evaluation.push`, the 8-direction push thresholds (0.1 s pushes at lift-off, walking at
-0.1 m/s), for ``mujoco`` and ``drake``. It then writes ``--out`` (the tables, a verdict per
-controller, the gait diagnostics and a trace figure per controller next to it).
+Runs, into ``--work`` (resumable: each part is an ordinary resumable run of its library function):
+``compare-<engine>/``: :func:`evaluation.compare.run_comparison` of every controller at 0.10 / 0.15 /
+0.20 m/s (``--runs`` nominal runs of ``--duration`` s, every run's record kept), ``contact-mujoco/``:
+:func:`evaluation.robustness.run_robustness` with MuJoCo's contact changed (``CONTACT_PROBES``), and
+``push-<engine>/``: :func:`evaluation.push.run_push_sweep`, the 8-direction push thresholds (0.1 s
+pushes at lift-off, walking at 0.1 m/s), for ``mujoco`` and ``drake``. It then writes ``--out`` (the
+tables, a verdict per controller, the gait diagnostics and a trace figure per controller next to it).
 
 A controller **transfers** when in Drake no run falls and, at every speed, its mean speed is within
 ``SPEED_TOLERANCE`` and its power within ``POWER_TOLERANCE`` of its MuJoCo values (the bars of
@@ -18,20 +19,23 @@ touch the floor) and timing (touchdowns per second, stance duration).
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from evaluation.cli import DEFAULT_SPEEDS_MPS, UsageError, names, option, parser_for, run_command, settings_from
+from evaluation.compare import CompareSettings, Comparison, record_path, run_comparison
+from evaluation.push import PushSweep, PushSweepSettings, evenly_spaced, run_push_sweep
+from evaluation.robustness import Robustness, RobustnessSettings, condition_label, run_robustness
+from sim.files import write_text_atomic
+
 ENGINES_COMPARED = ("mujoco", "drake")
 CONTROLLERS = "mpc,centroidal_mpc,ppo,eco,student"
 LEARNED = ("ppo", "eco", "student")
-SPEEDS = "0.1,0.15,0.2"
 SPEED_TOLERANCE = 0.15
 """Largest relative difference of a transferring controller's mean speed from its MuJoCo speed."""
 POWER_TOLERANCE = 0.30
@@ -40,50 +44,53 @@ CONTACT_N = 1.0
 """A foot point touches the floor above this normal force [N] (as the harness's push triggers)."""
 TRACE_SPEED = 0.15
 """Speed of the runs shown in the trace figures [m/s]."""
-CONTACT_PROBES = ("floor_timeconst_s=0.01", "friction=2.0")
+CONTACT_PROBES = (("floor_timeconst_s", (0.01,)), ("friction", (2.0,)))
 """MuJoCo runs with a stiffer contact (solref time constant 0.01 s instead of 0.02) and more
 friction: whether a controller's gait depends on MuJoCo's soft contact and its creep."""
 
 
 @dataclass(frozen=True)
 class Settings:
-    """What the sim-to-sim comparison runs."""
+    """What the sim-to-sim comparison runs (each field a flag of ``python -m evaluation.sim_to_sim``)."""
 
-    controllers: str = CONTROLLERS
-    """Comma-separated controller names."""
-    runs: int = 3
-    """Nominal runs per controller, speed and engine."""
-    duration_s: float = 20.0
-    """Episode length, warm-up included [s]."""
-    push_max_force_n: float = 40.0
-    """Upper end of the push bisection [N] (MuJoCo's weakest thresholds are 8-11 N)."""
-    jobs: int = 1
-    """Worker processes of each part."""
+    controllers: str = field(default=CONTROLLERS, metadata=option("comma-separated controller names"))
+    runs: int = field(default=3, metadata=option("nominal runs per controller, speed and engine"))
+    duration_s: float = field(default=20.0, metadata=option("episode length, warm-up included [s]", flag="--duration"))
+    push_max_force_n: float = field(default=40.0, metadata=option(
+        "upper end of the push bisection [N] (MuJoCo's weakest thresholds are 8-11 N)", flag="--push-max-force"))
+    jobs: int = field(default=1, metadata=option("worker processes of each part"))
+
+    def __post_init__(self):
+        if self.runs < 1 or self.jobs < 1 or not self.duration_s > 2.0 or not self.push_max_force_n > 1.0:
+            raise UsageError("--runs and --jobs must be >= 1, --duration > 2 s (the warm-up), --push-max-force > 1 N")
 
 
-def run_parts(work: Path, s: Settings) -> None:
-    """The comparisons first (both engines), then the push sweeps (MuJoCo, then Drake)."""
-    from evaluation import compare, push
+@dataclass(frozen=True)
+class Parts:
+    """What the sim-to-sim comparison measured, per engine where it runs in both."""
 
-    for engine in ENGINES_COMPARED:
-        rc = compare.main(["--engine", engine, "--controllers", s.controllers, "--speeds", SPEEDS, "--runs", str(s.runs),
-                           "--duration", str(s.duration_s), "--condition", "nominal", "--save-records",
-                           "--jobs", str(s.jobs), "--out", str(work / f"compare-{engine}")])
-        if rc:
-            raise SystemExit(rc)
-    from evaluation import robustness
+    comparisons: dict[str, Comparison]
+    contact: Robustness
+    """MuJoCo with the ``CONTACT_PROBES``."""
+    pushes: dict[str, PushSweep]
 
-    rc = robustness.main(["--controllers", s.controllers, "--speed", str(TRACE_SPEED), "--runs", "1", "--duration",
-                          str(s.duration_s), *sum((["--vary", v] for v in CONTACT_PROBES), []), "--jobs", str(s.jobs),
-                          "--out", str(work / "contact-mujoco")])
-    if rc:
-        raise SystemExit(rc)
-    for engine in ENGINES_COMPARED:
-        rc = push.main(["--engine", engine, "--controllers", s.controllers, "--speed", "0.1", "--durations", "0.1",
-                        "--directions", "8", "--max-force", str(s.push_max_force_n), "--jobs", str(s.jobs),
-                        "--out", str(work / f"push-{engine}")])
-        if rc:
-            raise SystemExit(rc)
+
+def run_parts(work: Path, s: Settings, run_missing: bool = True) -> Parts:
+    """The comparisons first (both engines), the contact probes, then the push sweeps (MuJoCo, then
+    Drake); ``run_missing=False``: run nothing, summarize what ``work`` holds."""
+    controllers = names(s.controllers)
+    comparisons = {engine: run_comparison(CompareSettings(
+        engine=engine, controllers=controllers, speeds_mps=DEFAULT_SPEEDS_MPS, runs=s.runs, duration_s=s.duration_s,
+        condition="nominal", save_records=True, jobs=s.jobs, out=work / f"compare-{engine}"), run_missing=run_missing)
+        for engine in ENGINES_COMPARED}
+    contact = run_robustness(RobustnessSettings(
+        controllers=controllers, speed_mps=TRACE_SPEED, runs=1, duration_s=s.duration_s, variations=CONTACT_PROBES,
+        jobs=s.jobs, out=work / "contact-mujoco"), run_missing=run_missing)
+    pushes = {engine: run_push_sweep(PushSweepSettings(
+        out=work / f"push-{engine}", engine=engine, controllers=controllers, speed_mps=0.1, durations_s=(0.1,),
+        directions_deg=evenly_spaced(8), max_force_n=s.push_max_force_n, jobs=s.jobs), run_missing=run_missing)
+        for engine in ENGINES_COMPARED}
+    return Parts(comparisons, contact, pushes)
 
 
 def gait_diagnostics(path: Path, warmup_s: float, model: mujoco.MjModel | None = None, every: int = 5) -> dict:
@@ -133,21 +140,16 @@ def _run_lengths(mask: np.ndarray) -> list[int]:
     return [int(e - s) for s, e in zip(starts, ends) if s > 0 and e < len(mask)]
 
 
-def load_groups(folder: Path) -> dict[tuple[str, float], dict]:
-    path = folder / "summary.json"
-    if not path.exists():
-        return {}
-    return {(g["controller"], round(g["speed_cmd_mps"], 6)): g for g in json.loads(path.read_text())["groups"]}
+def groups_of(comparison: Comparison) -> dict[tuple[str, float], dict]:
+    return {(g["controller"], round(g["speed_cmd_mps"], 6)): g for g in comparison.groups}
 
 
-def load_thresholds(folder: Path) -> dict[str, dict[float, float]]:
-    path = folder / "push.json"
-    if not path.exists():
-        return {}
+def grid_thresholds(sweep: PushSweep) -> dict[str, dict[float, float]]:
+    """controller -> direction -> threshold of the 0.1 s grid directions with both lift-off moments run."""
     out: dict[str, dict[float, float]] = {}
-    for r in json.loads(path.read_text())["thresholds"]:
+    for r in sweep.thresholds:
         both = all(r.get(f"threshold_{m}_n") is not None for m in ("liftoff_left", "liftoff_right"))
-        if r["source"] == "grid" and both and r["duration_s"] == 0.1:  # a direction with both lift-off moments run
+        if r["source"] == "grid" and both and r["duration_s"] == 0.1:
             out.setdefault(r["controller"], {})[float(r["direction_deg"])] = r["threshold_n"]
     return out
 
@@ -219,13 +221,13 @@ def trace_figure(records: dict[str, Path], label: str, path: Path) -> Path:
     return path
 
 
-def write_report(work: Path, out: Path, s: Settings, command: str) -> str:
+def write_report(parts: Parts, out: Path, s: Settings, command: str) -> str:
     from sim.drake_engine import engine_identity
 
-    names = [c.strip() for c in s.controllers.split(",") if c.strip()]
-    speeds = [float(v) for v in SPEEDS.split(",")]
-    groups = {e: load_groups(work / f"compare-{e}") for e in ENGINES_COMPARED}
-    pushes = {e: load_thresholds(work / f"push-{e}") for e in ENGINES_COMPARED}
+    controllers = names(s.controllers)
+    speeds = list(DEFAULT_SPEEDS_MPS)
+    groups = {e: groups_of(c) for e, c in parts.comparisons.items()}
+    pushes = {e: grid_thresholds(sweep) for e, sweep in parts.pushes.items()}
     ident = engine_identity()
     figures = out.parent / out.stem
     figures.mkdir(parents=True, exist_ok=True)
@@ -244,7 +246,7 @@ def write_report(work: Path, out: Path, s: Settings, command: str) -> str:
              f"{100 * SPEED_TOLERANCE:.0f} % and power within {100 * POWER_TOLERANCE:.0f} % of MuJoCo's at every speed.", "",
              "| controller | v_cmd [m/s] | falls MuJoCo / Drake | speed [m/s] MuJoCo / Drake | power [W] MuJoCo / Drake | CoT MuJoCo / Drake |",
              "|---|---|---|---|---|---|"]
-    for name in names:
+    for name in controllers:
         for v in speeds:
             mj, dk = groups["mujoco"].get((name, v)), groups["drake"].get((name, v))
             cell = lambda g, key, f="{:.3f}": "-" if g is None else _fmt(g.get(key), f)
@@ -260,7 +262,7 @@ def write_report(work: Path, out: Path, s: Settings, command: str) -> str:
               "0° = forward, counter-clockwise.", "",
               "| controller | engine | " + " | ".join(f"{a:g}°" for a in directions) + " | weakest |",
               "|---|---|" + "---|" * (len(directions) + 1)]
-    for name in names:
+    for name in controllers:
         for e in ENGINES_COMPARED:
             th = pushes[e].get(name)
             if not th:
@@ -269,9 +271,9 @@ def write_report(work: Path, out: Path, s: Settings, command: str) -> str:
             weakest = min(th.items(), key=lambda kv: (kv[1], kv[0]))
             lines.append(f"| `{name}` | {e} | " + " | ".join(_fmt(th.get(a), "{:g}") for a in directions)
                          + f" | {weakest[1]:g} N at {weakest[0]:g}° |")
-    probe = work / "contact-mujoco" / "summary.json"
-    rows = json.loads(probe.read_text())["rows"] if probe.exists() else []
-    stiff = {r["controller"]: r["speed_mean_mps"] for r in rows if r["condition"] == f"{CONTACT_PROBES[0]}"}
+    rows = parts.contact.rows
+    stiffer = condition_label({CONTACT_PROBES[0][0]: CONTACT_PROBES[0][1][0]})
+    stiff = {r["controller"]: r["speed_mean_mps"] for r in rows if r["condition"] == stiffer}
     if rows:
         lines += ["", f"## MuJoCo's contact, changed", "",
                   f"One {s.duration_s:g} s run per controller at {TRACE_SPEED:g} m/s in MuJoCo with a stiffer contact "
@@ -283,12 +285,12 @@ def write_report(work: Path, out: Path, s: Settings, command: str) -> str:
                          f"{_fmt(r['speed_mean_mps'])} | {_fmt(r['power_mean_w'], '{:.2f}')} |")
     lines += ["", "## Does it transfer?", ""]
     diag_rows = []
-    for name in names:
+    for name in controllers:
         transfers, reasons = verdict(name, groups, speeds)
         kind = "learned policy" if name in LEARNED else "model-based controller"
         state = {True: "**transfers**", False: "**does not transfer**", None: "not decided yet"}[transfers]
         text = f"- `{name}` ({kind}): {state}" + (f": {'; '.join(reasons)}" if reasons else "")
-        recs = {e: work / f"compare-{e}" / "records" / f"{name}_v{TRACE_SPEED:.3f}_run0.npz" for e in ENGINES_COMPARED}
+        recs = {e: record_path(c.out, name, TRACE_SPEED, 0) for e, c in parts.comparisons.items()}
         if all(p.exists() for p in recs.values()):
             diag = {e: gait_diagnostics(p, 2.0) for e, p in recs.items()}
             for e in ENGINES_COMPARED:
@@ -297,7 +299,7 @@ def write_report(work: Path, out: Path, s: Settings, command: str) -> str:
             mj, dk = groups["mujoco"].get((name, TRACE_SPEED)), groups["drake"].get((name, TRACE_SPEED))
             if stiff.get(name) is not None and mj and dk:
                 text += (f" At {TRACE_SPEED:g} m/s MuJoCo walks it at {_fmt(mj['speed_mean_mps_mean'])} m/s, Drake at "
-                         f"{_fmt(dk['speed_mean_mps_mean'])}, MuJoCo with the stiffer contact ({CONTACT_PROBES[0]}) at "
+                         f"{_fmt(dk['speed_mean_mps_mean'])}, MuJoCo with the stiffer contact ({stiffer}) at "
                          f"{_fmt(stiff[name])}.")
             text += f" Trace: [{name}]({figures.name}/trace_{name}.png)."
             trace_figure(recs, name, figures / f"trace_{name}.png")
@@ -313,7 +315,7 @@ def write_report(work: Path, out: Path, s: Settings, command: str) -> str:
         lines.append(f"| `{name}` | {e} | {fell} | {_fmt(d['flight_frac'], '{:.2f}')} | {_fmt(d['peak_force_bw'], '{:.2f}')} | "
                      f"{_fmt(d['slip_mps'], '{:.3f}')} | {_fmt(d['touchdowns_hz'], '{:.2f}')} | {_fmt(d['stance_s'], '{:.3f}')} |")
     text = "\n".join(lines) + "\n"
-    out.write_text(text)
+    write_text_atomic(out, text)
     return text
 
 
@@ -341,31 +343,25 @@ def what_differs(diag: dict[str, dict]) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m evaluation.sim_to_sim", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = parser_for("python -m evaluation.sim_to_sim", __doc__, Settings)
     p.add_argument("--work", default="results/sim_to_sim", help="folder of the runs (resumable)")
     p.add_argument("--out", default="docs/sim_to_sim.md", help="the report (figures in a folder of its name)")
-    p.add_argument("--controllers", default=Settings.controllers, help="comma-separated controller names")
-    p.add_argument("--runs", type=int, default=Settings.runs, help="nominal runs per controller, speed and engine")
-    p.add_argument("--duration", type=float, default=Settings.duration_s, help="episode length [s]")
-    p.add_argument("--push-max-force", type=float, default=Settings.push_max_force_n, help="push bisection upper end [N]")
-    p.add_argument("--jobs", type=int, default=Settings.jobs, help="worker processes of each part")
     p.add_argument("--report-only", action="store_true", help="write the report from what --work holds, run nothing")
     args = p.parse_args(argv)
-    if args.runs < 1 or args.jobs < 1 or not args.duration > 2.0 or not args.push_max_force > 1.0:
-        print("error: --runs and --jobs must be >= 1, --duration > 2 s (the warm-up), --push-max-force > 1 N", file=sys.stderr)
-        return 2
-    settings = Settings(args.controllers, args.runs, args.duration, args.push_max_force, args.jobs)
-    work, out = Path(args.work), Path(args.out)
-    work.mkdir(parents=True, exist_ok=True)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if not args.report_only:
-        run_parts(work, settings)
     command = "python -m evaluation.sim_to_sim " + " ".join(a for a in (argv if argv is not None else sys.argv[1:])
                                                             if a != "--report-only")
-    print(write_report(work, out, settings, command.strip()))
-    print(f"written: {out}")
-    return 0
+
+    def body() -> int:
+        settings = settings_from(Settings, args)
+        work, out = Path(args.work), Path(args.out)
+        work.mkdir(parents=True, exist_ok=True)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        parts = run_parts(work, settings, run_missing=not args.report_only)
+        print(write_report(parts, out, settings, command.strip()))
+        print(f"written: {out}")
+        return 0
+
+    return run_command(body)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,8 @@
     python -m evaluation.studies harness runs/studies/threshold --runs 3 --duration 20
 
 ``plan`` prints one training command per run (folder ``<logdir>/<study>/<label>/seed<k>``)
-and with ``--run`` executes them (``--jobs`` at a time, or on Ray with ``--executor ray``);
+and with ``--run`` executes them (``--jobs`` at a time, or on Ray with ``--executor ray``: the
+evaluation's one runner, :func:`evaluation.parallel.run_parallel`);
 runs already finished are skipped. ``plot`` draws, for every study folder it finds, the
 training curves as mean ± std over seeds per label (reward, episode length, energy and
 mirror cost), and for the threshold study the final energy and episode length against
@@ -25,7 +26,6 @@ import shlex
 import subprocess
 import sys
 import warnings
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,9 @@ import numpy as np
 from controllers.eco_policy.training.algorithms import AlgoConfig
 from controllers.eco_policy.training.env import EnvConfig
 from controllers.eco_policy.training.curves import read_progress
+from evaluation.cli import DEFAULT_SPEEDS_MPS, numbers, run_command, text_of
+from evaluation.parallel import EXECUTORS, run_parallel
+from sim.files import write_text_atomic
 
 MIRROR_LIMIT = AlgoConfig.mirror_limit
 EPISODE_S = EnvConfig.episode_length_s
@@ -77,17 +80,11 @@ def _train(argv: list[str]) -> int:
 
 
 def run_planned(runs, jobs: int, executor: str) -> None:
+    """The planned training runs that have no checkpoint.pt yet, ``jobs`` at a time (or on Ray)."""
     todo = [(out, argv) for out, argv in runs if not (out / "checkpoint.pt").exists()]
     for out, _ in todo:
         out.parent.mkdir(parents=True, exist_ok=True)
-    if executor == "ray":
-        import ray
-
-        ray.init(ignore_reinit_error=True)
-        ray.get([ray.remote(_train).remote(argv) for _, argv in todo])
-        return
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        list(pool.map(_train, [argv for _, argv in todo]))
+    run_parallel(_train, [argv for _, argv in todo], jobs=jobs, executor=executor, desc="study", unit="run")
 
 
 def read_run(run: Path) -> dict:
@@ -202,7 +199,7 @@ def harness_study(study_dir: Path, args) -> Path:
     """Every run of a study (its last checkpoint) through the comparison harness, next to what
     its training measured: a markdown table and a figure of harness power, speed / command and
     falls against the swept value. Resumable: the comparison keeps its finished trials."""
-    from evaluation import compare
+    from evaluation.compare import CompareSettings, run_comparison
 
     study = study_dir.name
     runs = {f"{label.name}" + (f".{seed.name}" if len(seeds) > 1 else ""): seed
@@ -213,13 +210,9 @@ def harness_study(study_dir: Path, args) -> Path:
     out = Path(args.out) if args.out else study_dir / "harness"
     out.mkdir(parents=True, exist_ok=True)
     controllers = [f"{name}={run / 'checkpoint.pt'}" for name, run in runs.items()] + list(args.include)
-    rc = compare.main(["--controllers", ",".join(controllers), "--speeds", args.speeds, "--runs", str(args.runs),
-                       "--duration", str(args.duration), "--warmup", str(args.warmup), "--condition", args.condition,
-                       "--jobs", str(args.jobs),
-                       "--reference", "none", "--out", str(out / "compare")])
-    if rc:
-        raise RuntimeError(f"the comparison failed (exit {rc})")
-    groups = json.loads((out / "compare" / "summary.json").read_text())["groups"]
+    groups = run_comparison(CompareSettings(
+        controllers=tuple(controllers), speeds_mps=numbers(args.speeds), runs=args.runs, duration_s=args.duration,
+        warmup_s=args.warmup, condition=args.condition, jobs=args.jobs, reference="none", out=out / "compare")).groups
     by = {(g["controller"], g["speed_cmd_mps"]): g for g in groups}
     speeds = sorted({g["speed_cmd_mps"] for g in groups})
     rows = []
@@ -232,7 +225,7 @@ def harness_study(study_dir: Path, args) -> Path:
                          train_speed_ratio=tail("speed_ratio"), train_episode_s=tail("episode_length_s"),
                          harness={v: by.get((name, v)) for v in speeds}))
     rows.sort(key=lambda r: r["value"])
-    cell = lambda g, key, f: "-" if g is None or g[f"{key}_mean"] is None else format(g[f"{key}_mean"], f)
+    cell = lambda g, key, f: "-" if g is None or not math.isfinite(g[f"{key}_mean"]) else format(g[f"{key}_mean"], f)
     head = ["run", "iterations", "training energy W (J / 24 s)", "lambda_energy"] + [
         f"{v:.2f} m/s: falls, speed, power W" for v in speeds]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -244,7 +237,7 @@ def harness_study(study_dir: Path, args) -> Path:
             "-" if (g := r["harness"][v]) is None else f"{g['falls']}/{g['runs']}, {cell(g, 'speed_mean_mps', '.3f')}, "
             f"{cell(g, 'power_mean_w', '.2f')}" for v in speeds]) + " |")
     table = "\n".join(lines) + "\n"
-    (out / "table.md").write_text(table)
+    write_text_atomic(out / "table.md", table)
     plot_harness(rows, speeds, study, out / f"harness_{study}.png")
     print(table)
     return out
@@ -258,8 +251,7 @@ def plot_harness(rows: list[dict], speeds: list[float], study: str, path: Path) 
 
     x = [r["value"] for r in rows]
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
-    get = lambda v, key: [np.nan if r["harness"][v] is None or r["harness"][v][key] is None else r["harness"][v][key]
-                          for r in rows]
+    get = lambda v, key: [np.nan if r["harness"][v] is None else r["harness"][v][key] for r in rows]
     for v in speeds:
         axes[0].plot(x, get(v, "power_mean_w_mean"), "o-", label=f"harness {v:.2f} m/s")
         axes[1].plot(x, np.array(get(v, "speed_mean_mps_mean")) / v, "o-", label=f"{v:.2f} m/s")
@@ -304,10 +296,10 @@ def main(argv=None) -> int:
     pp.add_argument("--extra", default="", help="more train arguments, quoted")
     pp.add_argument("--run", action="store_true")
     pp.add_argument("--jobs", type=int, default=1)
-    pp.add_argument("--executor", choices=("local", "ray"), default="local")
+    pp.add_argument("--executor", choices=EXECUTORS, default="local")
     ph = sub.add_parser("harness", help="evaluate every run of one study folder in the harness: table and figure")
     ph.add_argument("study_dir", help="e.g. runs/studies/threshold (label folders with seed folders inside)")
-    ph.add_argument("--speeds", default="0.1,0.15,0.2", help="commanded speeds [m/s]")
+    ph.add_argument("--speeds", default=text_of(DEFAULT_SPEEDS_MPS), help="commanded speeds [m/s]")
     ph.add_argument("--runs", type=int, default=3, help="runs per controller and speed")
     ph.add_argument("--duration", type=float, default=20.0, help="episode length [s]")
     ph.add_argument("--warmup", type=float, default=2.0, help="seconds excluded from the metrics")
@@ -328,9 +320,7 @@ def main(argv=None) -> int:
         runs = plan(args.study, args)
         for out, train_argv in runs:
             print("python -m controllers.eco_policy.train " + " ".join(shlex.quote(a) for a in train_argv))
-        if args.run:
-            run_planned(runs, args.jobs, args.executor)
-        return 0
+        return run_command(lambda: run_planned(runs, args.jobs, args.executor) or 0) if args.run else 0
     if args.cmd == "harness":
         study_dir = Path(args.study_dir)
         if not study_dir.is_dir() or study_dir.name not in STUDIES:

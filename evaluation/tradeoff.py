@@ -5,7 +5,8 @@ per controller (policies of several energy thresholds and penalties, the model-b
         --out docs/tradeoff
 
 Runs the comparison (nominal condition, one speed) and the push sweep (16 directions, the
-weakest refined in angle) through their own commands, into ``WORK/power`` and ``WORK/push`` (both
+weakest refined in angle) through :func:`evaluation.compare.run_comparison` and
+:func:`evaluation.push.run_push_sweep`, into ``WORK/power`` and ``WORK/push`` (both
 resumable: finished trials are kept), then writes ``OUT/tradeoff.csv``, ``OUT/tradeoff.md`` and
 ``OUT/tradeoff.png``. Each point is the mean power over the runs that did not fall; a controller
 that fell in any run is drawn hollow.
@@ -16,13 +17,14 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import sys
 from pathlib import Path
 
+from controllers.registry import split_label
 from evaluation import compare, push
+from evaluation.cli import names, run_command
 from evaluation.figures import _plt, _save, controller_colors
-from evaluation.trials import write_text_atomic
+from sim.files import write_text_atomic
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -40,14 +42,21 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--jobs", type=int, default=2, help="worker processes")
     p.add_argument("--out", required=True, help="folder of the table and the figure")
     p.add_argument("--work", default="results/tradeoff", help="folder of the comparison and push-sweep runs (resumable)")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    try:
+        args.directions_deg = push.parse_directions(args.directions)
+        args.refine_width_deg = push.parse_refine_deg(args.refine_deg)
+    except ValueError as exc:
+        p.error(f"--directions or --refine-deg: {exc}")
+    return args
 
 
-def points(power_summary: dict, push_summary: dict, speed_mps: float) -> list[dict]:
-    """One row per controller: mean power at the speed, falls, the weakest push and its direction."""
-    weakest = {w["controller"]: w for w in push_summary["weakest"]}
+def points(groups: list[dict], weakest_pushes: list[dict], speed_mps: float) -> list[dict]:
+    """One row per controller: mean power at the speed (``groups`` of a comparison), falls, the
+    weakest push and its direction (``weakest`` of a push sweep)."""
+    weakest = {w["controller"]: w for w in weakest_pushes}
     rows = []
-    for g in power_summary["groups"]:
+    for g in groups:
         if abs(g["speed_cmd_mps"] - speed_mps) > 1e-9 or g["controller"] not in weakest:
             continue
         w = weakest[g["controller"]]
@@ -100,22 +109,24 @@ def plot(rows: list[dict], path: Path, speed_mps: float) -> Path:
 def main(argv=None) -> int:
     args = parse_args(argv)
     args.argv = argv if argv is not None else sys.argv[1:]
+    return run_command(lambda: make_tradeoff(args))
+
+
+def make_tradeoff(args: argparse.Namespace) -> int:
+    """The comparison and the push sweep of ``args``, then the table and the figure."""
     out, work = Path(args.out), Path(args.work)
     out.mkdir(parents=True, exist_ok=True)
     work.mkdir(parents=True, exist_ok=True)
-    code = compare.main(["--controllers", args.controllers, "--speeds", str(args.speed), "--runs", str(args.runs),
-                         "--duration", str(args.duration), "--condition", "nominal", "--jobs", str(args.jobs),
-                         "--reference", compare.parse_controllers(args.controllers)[0][0].split("=")[0],
-                         "--out", str(work / "power")])
-    if code:
-        return code
-    code = push.main(["--controllers", args.controllers, "--speed", str(args.push_speed), "--durations",
-                      str(args.push_duration), "--directions", args.directions, "--refine-deg", args.refine_deg,
-                      "--jobs", str(args.jobs), "--out", str(work / "push")])
-    if code:
-        return code
-    rows = points(json.loads((work / "power" / "summary.json").read_text()),
-                  json.loads((work / "push" / "push.json").read_text()), args.speed)
+    controllers = names(args.controllers)
+    power = compare.run_comparison(compare.CompareSettings(
+        controllers=controllers, speeds_mps=(args.speed,), runs=args.runs, duration_s=args.duration,
+        condition="nominal", jobs=args.jobs, reference=split_label(controllers[0])[0] if controllers else "",
+        out=work / "power"))
+    sweep = push.run_push_sweep(push.PushSweepSettings(
+        out=work / "push", controllers=controllers, speed_mps=args.push_speed, durations_s=(args.push_duration,),
+        directions_deg=args.directions_deg, refine_deg=args.refine_width_deg,
+        jobs=args.jobs))
+    rows = points(power.groups, sweep.weakest, args.speed)
     figure = write_outputs(out, rows, args)
     print((out / "tradeoff.md").read_text())
     print(f"written: {out}/tradeoff.csv, tradeoff.md, {figure.name}")

@@ -1,7 +1,7 @@
-"""Trials: one controller, one command, one seed, run through the harness, as a flat record.
-
-Both the comparison and the push sweeps run their trials through :func:`run_trials`,
-in parallel worker processes, with a progress bar.
+"""Trials: one controller, one command, one seed, run through the harness, as a flat record,
+stored under a digest of everything that changes it (:class:`StoredTask`), so that a resumed
+request runs only what is not stored yet. The comparison and the robustness grid run them
+through :func:`evaluation.parallel.run_parallel`.
 """
 
 from __future__ import annotations
@@ -9,28 +9,36 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import re
 import sys
-import tempfile
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable
 
 import numpy as np
-from tqdm import tqdm
 
+from sim.files import write_text_atomic
 from sim.harness import EpisodeConfig, VelocityCommand, run_episode
 from sim.metrics import metrics_identity, metrics_of
 from sim.physics import PhysicsVariation
 from sim.pushes import PushSpec
 
 
+class StoredTask:
+    """A unit of work whose result is stored under :attr:`key`, a digest of :meth:`identity`."""
+
+    def identity(self) -> dict:
+        raise NotImplementedError
+
+    @property
+    def key(self) -> str:
+        """Identity of the task: a digest of everything that changes its result."""
+        return digest(self.identity())
+
+
 @dataclass(frozen=True)
-class TrialSpec:
+class TrialSpec(StoredTask):
     controller: str
     speed_cmd_mps: float
     run: int
@@ -61,20 +69,12 @@ class TrialSpec:
     engine: str = "mujoco"
     """Physics engine of the trial (:data:`sim.harness.ENGINES`)."""
 
-    def _identity(self) -> dict:
+    def identity(self) -> dict:
         out = {k: v for k, v in asdict(self).items() if k != "record_path"}
         for name in ("physics", "condition"):  # nominal trials keep the identity they had before these existed
             if not out[name]:
                 del out[name]
-        out["engine"] = engine_identity(self.engine)
-        if out["engine"] is None:  # MuJoCo trials keep the identity they had before the second engine
-            del out["engine"]
-        return out
-
-    @property
-    def key(self) -> str:
-        """Identity of the trial: a digest of everything that changes its result."""
-        return digest(self._identity())
+        return with_engine(out, self.engine)
 
     @property
     def settings_key(self) -> str:
@@ -82,7 +82,7 @@ class TrialSpec:
         own = ("controller", "speed_cmd_mps", "run", "seed", "controller_kwargs", "fingerprint")
         if self.condition:  # the pushes follow from the condition and the seed: they differ between runs
             own += ("pushes",)
-        return digest({**{k: v for k, v in self._identity().items() if k not in own}, "seed_of_run0": self.seed - self.run})
+        return digest({**{k: v for k, v in self.identity().items() if k not in own}, "seed_of_run0": self.seed - self.run})
 
 
 CONDITIONS = ("varied", "nominal")
@@ -150,6 +150,13 @@ def engine_identity(engine: str) -> dict | None:
     from sim.drake_engine import engine_identity as drake_identity
 
     return drake_identity()
+
+
+def with_engine(fields: dict, engine: str) -> dict:
+    """An identity's ``fields`` with the engine's :func:`engine_identity` in place of its name,
+    left out for MuJoCo (the identity results had before a second engine)."""
+    ident = engine_identity(engine)
+    return {**{k: v for k, v in fields.items() if k != "engine"}, **({} if ident is None else {"engine": ident})}
 
 
 def digest(payload) -> str:
@@ -253,45 +260,6 @@ def single_thread_torch():
             torch.set_num_threads(before)
 
 
-def run_trials(
-    specs: Iterable[TrialSpec], *, jobs: int = 1, desc: str = "trials",
-    on_result: Callable[[TrialSpec, dict], None] | None = None,
-) -> list[dict]:
-    """Run trials (in ``jobs`` processes when > 1), calling ``on_result`` as each finishes."""
-    specs = list(specs)
-    results: list[dict | None] = [None] * len(specs)
-    bar = tqdm(total=len(specs), desc=desc, unit="trial", disable=not specs)
-    if jobs <= 1 or len(specs) <= 1:
-        for i, spec in enumerate(specs):
-            results[i] = run_trial(spec)
-            if on_result:
-                on_result(spec, results[i])
-            bar.update()
-    else:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=worker_context()) as pool:
-            futures = {pool.submit(run_trial, spec): i for i, spec in enumerate(specs)}
-            for fut in as_completed(futures):
-                i = futures[fut]
-                results[i] = fut.result()
-                if on_result:
-                    on_result(specs[i], results[i])
-                bar.update()
-    bar.close()
-    return results
-
-
-def worker_context():
-    """Fresh worker interpreters: forking a parent that has already run torch's thread
-    pool can deadlock the workers."""
-    import multiprocessing
-
-    return multiprocessing.get_context("spawn")
-
-
-def default_jobs() -> int:
-    return max(1, min(len(os.sched_getaffinity(0)), 8))
-
-
 def _json_default(obj):
     if hasattr(obj, "item"):
         return obj.item()
@@ -312,20 +280,8 @@ def clean_floats(value):
 
 
 def write_json_atomic(path: Path, payload) -> None:
-    """Write JSON through a temporary file and rename: a reader never sees half a file."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(clean_floats(payload), fh, indent=1, default=_json_default)
-    os.replace(tmp, path)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    """Write JSON (NaN as null) atomically: a reader never sees half a file."""
+    write_text_atomic(path, json.dumps(clean_floats(payload), indent=1, default=_json_default))
 
 
 def load_records(folder: Path, key_field: str) -> dict[str, dict]:
@@ -360,5 +316,18 @@ def load_trials(folder: Path) -> dict[str, dict]:
     return {k: r for k, r in stored.items() if k not in stale}
 
 
-def spec_dict(spec: TrialSpec) -> dict:
-    return asdict(spec)
+def current_fingerprints(stored: dict[str, dict], requested: dict[str, str]) -> dict[str, str | None]:
+    """Fingerprint of every controller that has stored trials, as its files are now."""
+    current = dict(requested)
+    for name in {r["controller"] for r in stored.values()} - set(current):
+        try:
+            current[name] = controller_fingerprint(name)
+        except Exception:  # a controller that no longer exists: its trials stay out
+            current[name] = None
+    return current
+
+
+def summary_records(stored: dict[str, dict], settings: str, fingerprints: dict) -> list[dict]:
+    """The stored trials made with these settings, of controllers whose files are unchanged."""
+    return [r for r in stored.values()
+            if r.get("settings_key") == settings and r.get("fingerprint") == fingerprints.get(r["controller"])]

@@ -145,8 +145,13 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    # a terminated view exits like Ctrl-C, through atexit, which stops meshcat's server process (it runs in its
-    # own session, so it would outlive a plain SIGTERM)
+def command() -> int:
+    """``python -m evaluation.view`` and ``bruce-view``: :func:`main`, and a terminated view exits like
+    Ctrl-C, through atexit, which stops meshcat's server process (it runs in its own session, so it
+    would outlive a plain SIGTERM)."""
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
-    sys.exit(main())
+    return main()
+
+
+if __name__ == "__main__":
+    sys.exit(command())

@@ -11,8 +11,6 @@ import copy
 import dataclasses
 import json
 import math
-import os
-import tempfile
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +20,7 @@ import mujoco
 import numpy as np
 
 from sim.controller import Controller, Observation, Privileged
+from sim.files import atomic_path
 from sim.physics import PAPER_NOISE_1SIGMA, PhysicsVariation, SensorFaults, apply_variation
 from sim.pushes import PushApplier, PushSpec, foot_in_contact
 from sim.robot import KD_LEG, KP_LEG, NOMINAL_LEG_Q, RobotIndex, load_model, reset_to_nominal, set_leg_actuation, stand_on
@@ -206,11 +205,8 @@ class EpisodeResult:
                     fall_time_s=np.nan if self.fall_time_s is None else self.fall_time_s,
                     error=self.error or "", total_mass_kg=self.total_mass_kg,
                     diagnostics_json=json.dumps(self.diagnostics, default=float))
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-        os.close(fd)
-        with open(tmp, "wb") as fh:
+        with atomic_path(path, suffix=".npz.tmp") as tmp, open(tmp, "wb") as fh:
             np.savez_compressed(fh, **arrays, **{f"meta_{k}": np.asarray(v) for k, v in meta.items()})
-        os.replace(tmp, path)
         return path
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 import mujoco
 
+from sim.files import atomic_path
 from sim.robot import RobotIndex
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -78,28 +79,27 @@ def write_video(frames, path: Path, fps: int) -> Path:
     suffix = path.suffix.lower()
     if suffix not in VIDEO_SUFFIXES:
         raise ValueError(f"video file {path} must end in {' or '.join(VIDEO_SUFFIXES)}")
-    tmp = path.with_name(f".{path.stem}.tmp{suffix}")
-    if suffix == ".gif":
-        from PIL import Image
+    with atomic_path(path, suffix=f".tmp{suffix}") as tmp:
+        if suffix == ".gif":
+            from PIL import Image
 
-        images = [Image.fromarray(f).convert("P", palette=Image.Palette.ADAPTIVE, colors=128) for f in frames]
-        if not images:
-            raise ValueError("no frames to write")
-        images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0,
-                       optimize=True)
-    else:
-        import imageio_ffmpeg
+            images = [Image.fromarray(f).convert("P", palette=Image.Palette.ADAPTIVE, colors=128) for f in frames]
+            if not images:
+                raise ValueError("no frames to write")
+            images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0,
+                           optimize=True)
+        else:
+            import imageio_ffmpeg
 
-        frames = iter(frames)
-        first = next(frames)
-        writer = imageio_ffmpeg.write_frames(str(tmp), (first.shape[1], first.shape[0]), fps=fps, quality=7,
-                                             macro_block_size=8, ffmpeg_log_level="error")
-        writer.send(None)
-        writer.send(np.ascontiguousarray(first))
-        for f in frames:
-            writer.send(np.ascontiguousarray(f))
-        writer.close()
-    os.replace(tmp, path)
+            frames = iter(frames)
+            first = next(frames)
+            writer = imageio_ffmpeg.write_frames(str(tmp), (first.shape[1], first.shape[0]), fps=fps, quality=7,
+                                                 macro_block_size=8, ffmpeg_log_level="error")
+            writer.send(None)
+            writer.send(np.ascontiguousarray(first))
+            for f in frames:
+                writer.send(np.ascontiguousarray(f))
+            writer.close()
     return path
 
 

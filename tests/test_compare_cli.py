@@ -46,7 +46,7 @@ def test_compare_stand_and_zero(tmp_path, capsys):
     (["--controllers", "nope"], "unknown controller 'nope'"),
     (["--controllers", "stand", "--duration", "-2"], "--duration must be a positive"),
     (["--controllers", "stand", "--out", "/no/such/parent/out"], "create it first"),
-    (["--controllers", "stand", "--speeds", "fast"], "--speeds must be comma-separated numbers"),
+    (["--controllers", "stand", "--speeds", "fast"], "--speeds: must be comma-separated numbers"),
 ])
 def test_bad_input_gives_one_line_error(argv, message, capsys):
     assert compare.main(argv) == 2

@@ -56,7 +56,8 @@ def test_tables_from_a_tiny_fake_result():
                              for d, f in ((0.0, 30.0), (90.0, 8.0))],
               "weakest": [{"controller": "ppo", "duration_s": 0.1, "weakest_force_n": 8.0, "weakest_direction_deg": 90.0,
                            "weakest_liftoff": "left"}]}
-    assert headline.push_table(pushes, ["ppo", "eco"]).splitlines()[2] == "| `ppo` | 0.1 | 30 | 8 | 8 N at 90°, left lift-off |"
+    table = headline.push_table(pushes["thresholds"], pushes["weakest"], ["ppo", "eco"])
+    assert table.splitlines()[2] == "| `ppo` | 0.1 | 30 | 8 | 8 N at 90°, left lift-off |"
 
 
 def test_the_readme_stays_within_150_lines_with_a_full_block():
@@ -66,7 +67,7 @@ def test_the_readme_stays_within_150_lines_with_a_full_block():
     settings = headline.HeadlineSettings()
     pushes = {"weakest": [{"controller": c, "duration_s": 0.1, "weakest_force_n": 9.0, "weakest_direction_deg": 270.0,
                            "weakest_liftoff": "left"} for c in labels]}
-    line = headline.push_line(pushes, labels, settings)
+    line = headline.push_line(pushes["weakest"], labels, settings)
     assert line.endswith("in the weakest of 8 directions: `mpc` 9 N at 270°, `ppo` 9 N at 270°, `eco` 9 N at 270°.")
     best = headline.best_variant_line(groups, "mpc", ["centroidal_mpc"], "eco")  # the block of the default settings
     block = headline.readme_block("Made by ...", headline.headline_table(groups, labels),
@@ -142,8 +143,8 @@ def test_the_best_mpc_variant_is_the_least_power_without_a_fall():
 def test_variants_are_measured_only_with_the_default_mpc():
     s = headline.HeadlineSettings(controllers="mpc,eco", mpc_variants="centroidal_mpc,mpc")
     assert s.variants == ["centroidal_mpc"] and s.compared == ["mpc", "eco", "centroidal_mpc"]
-    assert s.compare_argv("nominal", Path("w"), 1)[1] == "mpc,eco,centroidal_mpc"
-    assert "centroidal_mpc" not in s.push_argv(Path("w"), 1)[1]  # the push sweep stays on --controllers
+    assert s.compare_settings("nominal", Path("w"), 1).controllers == ("mpc", "eco", "centroidal_mpc")
+    assert s.push_settings(Path("w"), 1).controllers == ("mpc", "eco")  # the push sweep stays on --controllers
     assert headline.HeadlineSettings(controllers="ppo,eco").variants == []
 
 

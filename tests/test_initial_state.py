@@ -35,7 +35,7 @@ def test_an_unperturbed_episode_is_the_same_as_before():
 
 
 def test_trials_made_before_the_initial_state_perturbation_are_not_reused():
-    identity = _spec(0)._identity()
+    identity = _spec(0).identity()
     assert identity["init_base_velocity_mps"] > 0 and identity["init_hold_max_s"] > 0
     old = {k: v for k, v in identity.items() if k not in ("init_base_velocity_mps", "init_hold_max_s")}
     from evaluation.trials import digest

@@ -1,11 +1,12 @@
 """The one-command recipe: every phase in one run, each entered by its gate, recorded, resumable."""
 
 import json
+from pathlib import Path
 
 import pytest
 
 from controllers.eco_policy.train import main as train_main
-from controllers.eco_policy.training.config import Pipeline
+from controllers.eco_policy.training.config import Pipeline, TrainConfig, config_from_dict
 from controllers.eco_policy.training.pipeline import PHASES, gate_passed
 from tests.test_train import TIMING, rows
 
@@ -15,7 +16,7 @@ TINY = ["--num-envs", "16", "--steps-per-env", "8", "--actor-hidden", "32", "32"
         "--pipeline.walk-hold-iterations", "1", "--pipeline.min-time-between-falls-s", "0",
         "--pipeline.track-min-iterations", "1", "--pipeline.track-max-iterations", "2", "--pipeline.walker-num-envs", "8",
         "--pipeline.walker-steps-per-env", "10", "--pipeline.robust-step", "0.5", "--pipeline.energy-ramp-iterations", "4",
-        "--pipeline.energy-max-iterations", "5"]
+        "--pipeline.energy-max-iterations", "5", "--pipeline.energy-tolerance", "1e9"]
 
 
 def phases(run):
@@ -68,11 +69,14 @@ def test_gates_of_the_phases():
     assert not gate_passed("walk", [row(), row(fall_rate=0.01)], p, 0.01)  # a fall per second on average
     assert not gate_passed("track", [row(), row(speed_ratio=1.5)], p, 0.01)
     assert gate_passed("track", [row(speed_ratio=1.05), row(speed_ratio=0.97)], p, 0.01)
-    assert not gate_passed("energy", [row()], p, 0.01)  # the threshold's ramp is not over
-    assert gate_passed("energy", [row(), row()], p, 0.01)  # within 10 % of the threshold
-    assert not gate_passed("energy", [row(), row(energy_cost_w=4.5)], p, 0.01)
+    assert not gate_passed("energy", [row()], p, 0.01, final_limit_w=3.75)  # fewer iterations than the ramp's
+    assert gate_passed("energy", [row(), row()], p, 0.01, final_limit_w=3.75)  # within 10 % of the threshold
+    assert not gate_passed("energy", [row(), row(energy_limit_w=4.0)], p, 0.01, final_limit_w=3.75)  # held back
+    assert not gate_passed("energy", [row(), row(energy_cost_w=4.5)], p, 0.01, final_limit_w=3.75)
     assert gate_passed("energy", [row(), row(energy_cost_w=9.0)], p, 0.01, constrained=False)  # PPO: the ramp's length
     assert not gate_passed("robust", [row()] * 100, p, 0.01)  # the last phase runs to the end
+    with pytest.raises(ValueError, match="final_limit_w"):
+        gate_passed("energy", [row(), row()], p, 0.01)
 
 
 def test_the_default_command_smoke_runs(tmp_path):
@@ -89,3 +93,58 @@ def test_the_energy_model_is_fixed_at_resume(tmp_path, capsys):
     assert train_main(["--resume", str(run), "--iterations", "2", "--energy-model", "mechanical", "--no-progress"]) == 2
     assert "fixed at --resume" in capsys.readouterr().err
     assert train_main(["--resume", str(run), "--iterations", "2", "--no-progress"]) == 0
+
+
+def test_the_threshold_steps_down_only_while_the_energy_follows_it():
+    linear = TrainConfig(energy_limit_schedule=(20.0, 4.0, 100, 116))
+    assert [linear.next_limit_w(i, 5.0, [(99.0, 0.5)]) for i in (90, 100, 108, 116, 200)] == [20.0, 20.0, 12.0, 4.0, 4.0]
+    held = TrainConfig(energy_limit_schedule=(20.0, 4.0, 100, 116), energy_limit_hold_tolerance=0.1)
+    dt = held.env.policy_dt_s
+    steady = dt / held.pipeline.min_time_between_falls_s / 2  # a fall every 40 s per robot
+    assert held.next_limit_w(100, 33.0, [(40.0, 0.0)]) == 20.0  # the phase starts at the gait's energy
+    assert held.next_limit_w(101, 20.0, [(20.8, steady), (23.0, steady)]) == 19.0  # within 10 %: one step
+    assert held.next_limit_w(101, 20.0, [(22.1, steady)]) == 20.0  # lagging: held
+    assert held.next_limit_w(101, 20.0, [(15.0, 4 * steady)]) == 20.0  # a fall every 10 s: held
+    assert held.next_limit_w(300, 4.5, [(3.0, 0.0)]) == 4.0  # never past the end
+    rising = TrainConfig(energy_limit_schedule=(4.0, 20.0, 0, 16), energy_limit_hold_tolerance=0.1)
+    assert rising.next_limit_w(1, 4.0, [(3.0, 0.0)]) == 5.0 and rising.next_limit_w(1, 19.5, [(3.0, 0.0)]) == 20.0
+    with pytest.raises(ValueError, match="energy_limit_hold_tolerance"):
+        TrainConfig(energy_limit_hold_tolerance=-1.0)
+    with pytest.raises(ValueError, match="could never pass"):
+        Pipeline(energy_ramp_iterations=10, energy_max_iterations=5)
+
+
+def test_a_lagging_energy_holds_the_threshold_and_the_run_resumes_exactly_and_from_a_phase_start(tmp_path):
+    """The hold rule in a run (tiny policies lag far behind any threshold), its memory across a
+    resume, and the exact state kept at each phase start."""
+    lagging = [*TINY[:-2], "--pipeline.energy-tolerance", "0.01", "--pipeline.energy-max-iterations", "6"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert train_main(["--algo", "eco", "--iterations", "12", "--out", str(full), *lagging]) == 0
+    a = rows(full / "progress.csv")
+    energy_start = dict(phases(full))["energy"]
+    limits = [float(x["energy_limit_w"]) for x in a[energy_start:energy_start + 6]]
+    start_w, end_w, _, _ = json.loads((full / "config.json").read_text())["energy_limit_schedule"]
+    assert limits[0] == pytest.approx(start_w) and min(limits) > end_w  # held short of the end
+    assert json.loads((full / "phases.json").read_text())[-1]["reason"] == "max iterations"
+    assert train_main(["--algo", "eco", "--iterations", str(energy_start + 3), "--out", str(part), *lagging]) == 0
+    assert train_main(["--resume", str(part), "--iterations", "12", "--no-progress"]) == 0
+    b = rows(part / "progress.csv")
+    assert [float(x["energy_limit_w"]) for x in b] == pytest.approx([float(x["energy_limit_w"]) for x in a])
+    kept = full / "snapshots" / f"energy-it{energy_start:05d}"
+    assert {p.name for p in kept.iterdir()} == {"resume.pt", "checkpoint.pt", "config.json", "phases.json", "progress.csv"}
+    branch = tmp_path / "branch"
+    branch.mkdir()
+    for p in kept.iterdir():
+        (branch / p.name).write_bytes(p.read_bytes())
+    assert train_main(["--resume", str(branch), "--iterations", str(energy_start + 2), "--no-progress"]) == 0
+    c = rows(branch / "progress.csv")
+    assert [float(x["reward_per_step"]) for x in c] == pytest.approx(
+        [float(x["reward_per_step"]) for x in a[:energy_start + 2]], rel=1e-5)
+
+
+def test_every_committed_training_config_loads():
+    """Old runs keep loading after fields are retired (fine-tuning, --resume and the cards read them)."""
+    root = Path(__file__).resolve().parents[1]
+    configs = [p for d in ("controllers/eco_policy/checkpoints", "training_runs") for p in (root / d).rglob("config.json")]
+    loaded = [config_from_dict(d) for d in (json.loads(p.read_text()) for p in configs) if "env" in d]  # not imitation
+    assert len(loaded) >= 10

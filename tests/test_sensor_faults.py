@@ -81,10 +81,10 @@ def test_the_drake_engine_accepts_sensor_faults():
 
 
 def test_the_comparison_takes_one_value_per_variation():
-    from evaluation.compare import UsageError, parse_physics
+    from evaluation.compare import parse_vary
 
-    assert parse_physics(["imu_pitch_bias_rad=0.05", "encoder_offset_joint=hip_roll_r"], "mujoco") == {
+    assert parse_vary(["imu_pitch_bias_rad=0.05", "encoder_offset_joint=hip_roll_r"]) == {
         "imu_pitch_bias_rad": 0.05, "encoder_offset_joint": "hip_roll_r"}
-    assert parse_physics([], "mujoco") == {}
-    with pytest.raises(UsageError, match="one value"):
-        parse_physics(["imu_pitch_bias_rad=-0.05,0.05"], "mujoco")
+    assert parse_vary([]) == {}
+    with pytest.raises(ValueError, match="one value"):
+        parse_vary(["imu_pitch_bias_rad=-0.05,0.05"])

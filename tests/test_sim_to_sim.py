@@ -48,8 +48,8 @@ def test_engine_is_in_every_non_mujoco_identity():
     one differs and carries Drake's version and contact parameters."""
     spec = TrialSpec("mpc", 0.1, 0, 0, 5.0)
     drake = TrialSpec("mpc", 0.1, 0, 0, 5.0, engine="drake")
-    assert "engine" not in spec._identity() and drake.key != spec.key and drake.settings_key != spec.settings_key
-    assert drake._identity()["engine"]["name"] == "drake" and "contact" in drake._identity()["engine"]
+    assert "engine" not in spec.identity() and drake.key != spec.key and drake.settings_key != spec.settings_key
+    assert drake.identity()["engine"]["name"] == "drake" and "contact" in drake.identity()["engine"]
     task = PushTask("mpc", 0.1, "liftoff_left", 0.1)
     legacy = {k: v for k, v in task.identity().items()}
     assert "engine" not in legacy and task.key == digest(legacy)

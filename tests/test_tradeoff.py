@@ -16,7 +16,7 @@ def test_points_join_power_and_weakest_push_per_controller(tmp_path):
         {"controller": "eco", "weakest_force_n": 18.0, "weakest_direction_deg": 270.0, "weakest_liftoff": "left"},
         {"controller": "mpc", "weakest_force_n": 11.0, "weakest_direction_deg": 90.0, "weakest_liftoff": "right"},
     ]}
-    rows = tradeoff.points(power, pushes, 0.15)
+    rows = tradeoff.points(power["groups"], pushes["weakest"], 0.15)
     assert [(r["controller"], r["power_w"], r["weakest_push_n"]) for r in rows] == [("eco", 2.0, 18.0), ("mpc", 9.0, 11.0)]
     args = tradeoff.parse_args(["--out", str(tmp_path)])
     args.argv = ["--out", str(tmp_path)]

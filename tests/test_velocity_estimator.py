@@ -1,6 +1,7 @@
 """The concurrent velocity estimator: it learns the velocity by regression, a started actor
 acts as its start did, and the checkpoint runs in the harness and exports with it."""
 
+import onnxruntime
 import torch
 
 from controllers.eco_policy import spec
@@ -86,13 +87,17 @@ def test_a_run_with_the_estimator_logs_its_error_and_its_checkpoint_runs_and_exp
     controller = PolicyController("eco", checkpoint=out / "checkpoint.pt")
     result = run_episode(controller, EpisodeConfig(duration_s=0.3, command=VelocityCommand.constant(0.1)))
     assert len(result.record.t) > 0
-    scripted = torch.jit.load(str(export(out / "checkpoint.pt", tmp_path / "export")["torchscript"]))
+    paths = export(out / "checkpoint.pt", tmp_path / "export")
+    scripted = torch.jit.load(str(paths["torchscript"]))
     obs = torch.randn(3, 15 * spec.OBS_FRAME)
     with torch.no_grad():
         expected = scripted(obs)
         from sim.robot import NOMINAL_LEG_Q
         direct = torch.as_tensor(NOMINAL_LEG_Q, dtype=torch.float32) + spec.ACTION_SCALE * policy.action_mean(obs).clamp(-18, 18)
     assert torch.allclose(expected, direct, atol=1e-5)
+    onnx = onnxruntime.InferenceSession(str(paths["onnx"]))  # a batch of 3, as a robot's software would run it
+    assert torch.allclose(torch.as_tensor(onnx.run(None, {"obs": obs.numpy()})[0]), direct, atol=1e-5)
+    assert not any("critic" in name for name in torch.jit.load(str(paths["torchscript"])).state_dict())
 
 
 def test_an_estimated_imu_bias_is_removed_from_every_frame_the_actor_reads():
@@ -107,7 +112,7 @@ def test_an_estimated_imu_bias_is_removed_from_every_frame_the_actor_reads():
     std = torch.sqrt(policy.obs_norm.var + policy.obs_norm.eps)
     raw, raw_corrected = x * std, corrected * std
     for f in range(OBS // spec.OBS_FRAME):
-        roll_pitch = slice(f * spec.OBS_FRAME + 38, f * spec.OBS_FRAME + 40)
+        roll_pitch = slice(f * spec.OBS_FRAME + spec.SLICE_ROLL_PITCH.start, f * spec.OBS_FRAME + spec.SLICE_ROLL_PITCH.stop)
         assert torch.allclose((raw - raw_corrected)[:, roll_pitch], torch.tensor([0.02, -0.05]).expand(4, 2), atol=1e-6)
     other = torch.ones(OBS, dtype=torch.bool)
     other[policy.attitude_columns] = False
@@ -117,7 +122,24 @@ def test_an_estimated_imu_bias_is_removed_from_every_frame_the_actor_reads():
 def test_the_estimator_targets_are_the_true_velocity_and_the_attitude_error():
     obs, critic = torch.zeros(2, OBS), torch.zeros(2, CRITIC_OBS)
     newest, newest_critic = OBS - spec.OBS_FRAME, CRITIC_OBS - spec.CRITIC_FRAME
-    obs[:, newest + 38:newest + 40] = torch.tensor([0.03, 0.07])
-    critic[:, newest_critic + 38:newest_critic + 40] = torch.tensor([0.01, 0.02])
-    critic[:, newest_critic + 40:newest_critic + 43] = torch.tensor([0.3, 0.0, 0.1])
+    rp, vel = spec.SLICE_ROLL_PITCH, spec.CRITIC_SLICE_LIN_VEL
+    obs[:, newest + rp.start:newest + rp.stop] = torch.tensor([0.03, 0.07])
+    critic[:, newest_critic + rp.start:newest_critic + rp.stop] = torch.tensor([0.01, 0.02])
+    critic[:, newest_critic + vel.start:newest_critic + vel.stop] = torch.tensor([0.3, 0.0, 0.1])
     assert torch.allclose(spec.estimator_targets(obs, critic), torch.tensor([0.3, 0.0, 0.1, 0.02, 0.05]).expand(2, 5))
+
+
+def test_the_mirror_signs_of_the_targets_match_the_mirrored_observation():
+    """The targets of a mirrored state (mirrored policy frames, the critic's clean frame mirrored the
+    same way and the world's y axis flipped) are ESTIMATOR_TARGET_MIRROR_SIGN times the targets."""
+    g = torch.Generator().manual_seed(3)
+    obs, critic_obs = torch.randn(64, OBS, generator=g), torch.randn(64, CRITIC_OBS, generator=g)
+    mirrored_critic = critic_obs.clone()
+    newest = slice(CRITIC_OBS - spec.CRITIC_FRAME, CRITIC_OBS - spec.CRITIC_FRAME + spec.OBS_FRAME)
+    mirrored_critic[:, newest] = spec.mirror_obs(critic_obs[:, newest])
+    vel = slice(CRITIC_OBS - spec.CRITIC_FRAME + spec.CRITIC_SLICE_LIN_VEL.start,
+                CRITIC_OBS - spec.CRITIC_FRAME + spec.CRITIC_SLICE_LIN_VEL.stop)
+    mirrored_critic[:, vel] *= torch.tensor([1.0, -1.0, 1.0])  # the lateral velocity flips with the world
+    targets = spec.estimator_targets(obs, critic_obs)
+    mirrored = spec.estimator_targets(spec.mirror_obs(obs), mirrored_critic)
+    torch.testing.assert_close(mirrored, targets * torch.tensor(spec.ESTIMATOR_TARGET_MIRROR_SIGN))

@@ -47,12 +47,6 @@ class Normalizer(nn.Module):
         return torch.sub(x, self.mean, out=out).div_(torch.sqrt(self.var + self.eps)).clamp_(-self.clip, self.clip)
 
 
-ESTIMATE_SIZE = 3
-"""Outputs of the velocity estimator the actor reads: the base's heading-frame linear velocity
-(x, y, z) in the critic frame's units (m/s times the lin_vel observation scale)."""
-BIAS_SIZE = 2
-"""Further outputs with ``estimate_imu_bias``: the IMU's roll and pitch error (rad)."""
-
 
 class ActorCritic(nn.Module):
     """Gaussian policy on normalized observations; asymmetric critic(s) on privileged ones.
@@ -73,16 +67,21 @@ class ActorCritic(nn.Module):
         self.obs_norm = Normalizer(num_obs)
         self.critic_norm = Normalizer(num_critic_obs)
         self.estimate_imu_bias = bool(estimator_hidden) and estimate_imu_bias
-        outputs = ESTIMATE_SIZE + (BIAS_SIZE if self.estimate_imu_bias else 0)
+        outputs = spec.ESTIMATE_SIZE + (spec.BIAS_SIZE if self.estimate_imu_bias else 0)
         self.estimator = mlp(num_obs, tuple(estimator_hidden), outputs) if estimator_hidden else None
         if self.estimate_imu_bias:
             with torch.no_grad():
-                self.estimator[-1].weight[ESTIMATE_SIZE:].zero_()
-                self.estimator[-1].bias[ESTIMATE_SIZE:].zero_()
+                self.estimator[-1].weight[spec.ESTIMATE_SIZE:].zero_()
+                self.estimator[-1].bias[spec.ESTIMATE_SIZE:].zero_()
             frames = num_obs // spec.OBS_FRAME
             self.register_buffer("attitude_columns", torch.as_tensor(
                 [f * spec.OBS_FRAME + c for f in range(frames) for c in range(*spec.SLICE_ROLL_PITCH.indices(spec.OBS_FRAME))]))
-        self.actor = mlp(num_obs + (ESTIMATE_SIZE if estimator_hidden else 0), tuple(actor_hidden), num_actions)
+            spread = torch.zeros(spec.BIAS_SIZE, num_obs)
+            spread[torch.arange(len(self.attitude_columns)) % spec.BIAS_SIZE, self.attitude_columns] = 1.0
+            self.register_buffer("attitude_spread", spread, persistent=False)
+            """(roll, pitch) error -> every frame's attitude columns: a product, which ONNX exports
+            (an index_add with a batch did not run in onnxruntime)."""
+        self.actor = mlp(num_obs + (spec.ESTIMATE_SIZE if estimator_hidden else 0), tuple(actor_hidden), num_actions)
         self.critic = mlp(num_critic_obs, tuple(critic_hidden), 1)
         self.cost_critics = nn.ModuleList(mlp(num_critic_obs, tuple(critic_hidden), 1) for _ in range(num_cost_critics))
         self.log_std = nn.Parameter(torch.full((num_actions,), math.log(init_std)), requires_grad=learn_std)
@@ -98,12 +97,10 @@ class ActorCritic(nn.Module):
             return normalized_obs
         estimate = self.estimator(normalized_obs).detach()
         if self.estimate_imu_bias:
-            cols = self.attitude_columns
-            std = torch.sqrt(self.obs_norm.var[cols] + self.obs_norm.eps)
-            bias = estimate[..., ESTIMATE_SIZE:]
-            correction = bias.repeat(*([1] * (bias.dim() - 1)), len(cols) // BIAS_SIZE) / std
-            normalized_obs = normalized_obs.index_add(-1, cols, -correction).clamp(-self.obs_norm.clip, self.obs_norm.clip)
-        return torch.cat([normalized_obs, estimate[..., :ESTIMATE_SIZE]], dim=-1)
+            correction = estimate[..., spec.ESTIMATE_SIZE:] @ self.attitude_spread
+            normalized_obs = (normalized_obs - correction / torch.sqrt(self.obs_norm.var + self.obs_norm.eps)).clamp(
+                -self.obs_norm.clip, self.obs_norm.clip)
+        return torch.cat([normalized_obs, estimate[..., :spec.ESTIMATE_SIZE]], dim=-1)
 
     def action_mean(self, obs: torch.Tensor) -> torch.Tensor:
         """Deterministic action for raw (unnormalized) observations."""

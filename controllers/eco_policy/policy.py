@@ -15,6 +15,7 @@ and such a policy is not a walker on its own. Allowed, the controller adds the r
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from pathlib import Path
@@ -181,7 +182,9 @@ class _DeployedPolicy(torch.nn.Module):
 
     def __init__(self, policy: ActorCritic, clip: float):
         super().__init__()
-        self.policy = policy
+        self.policy = copy.deepcopy(policy)
+        self.policy.critic, self.policy.critic_norm = None, None  # the exports carry what acting reads
+        self.policy.cost_critics = torch.nn.ModuleList()
         self.clip = clip
         self.register_buffer("nominal", torch.as_tensor(NOMINAL_LEG_Q, dtype=torch.float32))
 

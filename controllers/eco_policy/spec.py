@@ -49,6 +49,13 @@ def estimator_targets(obs, critic_obs):
     return torch.cat([velocity, bias], -1) if isinstance(obs, torch.Tensor) else np.concatenate([velocity, bias], -1)
 
 
+ESTIMATE_SIZE = 3
+"""Outputs of the velocity estimator the actor reads: the base's heading-frame linear velocity
+(x, y, z) in the critic frame's units (m/s times the lin_vel observation scale)."""
+BIAS_SIZE = 2
+"""Further outputs with ``estimate_imu_bias``: the IMU's roll and pitch error (rad)."""
+ESTIMATE_VX, ESTIMATE_PITCH_ERROR = 0, ESTIMATE_SIZE + 1
+"""Where the forward velocity and the pitch error are in the estimate (and its target)."""
 ESTIMATOR_TARGET_MIRROR_SIGN = (1.0, -1.0, 1.0, -1.0, 1.0)
 """The estimator targets of a mirrored state: lateral velocity and roll error flip."""
 

@@ -237,6 +237,8 @@ class MpcController:
         """The swing points whose touchdown the gait accepted at the last tick (past half the step)."""
         if self.estimator is not None:
             self.estimator.reset(obs.t_s, obs.q, obs.base_quat_wxyz)
+        self.ground: GroundPlane | None = None  # set once the first tick has placed the feet
+        self.last_solution = None
         self._update(obs)
         self.state = WalkingState(t0_s=obs.t_s, z_com_m=self.qp.com[2],
                                   yaw_des_rad=math.atan2(self.qp.R_base[1, 0], self.qp.R_base[0, 0]), stance=LEFT)
@@ -268,7 +270,7 @@ class MpcController:
         last tick (stance and landing points) and the ground under each point: the stance points'
         height and the ground plane's slope from there (as the swing foot's landing height)."""
         est = self.estimator
-        ground, stance = getattr(self, "ground", None), self._stance_points  # no ground yet at reset
+        ground, stance = self.ground, self._stance_points
         ground_z = None
         if ground is not None and stance.any():
             bottom = est.points_m[stance] - np.c_[np.zeros((stance.sum(), 2)), est.radius_m[stance]]

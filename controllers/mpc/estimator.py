@@ -22,7 +22,7 @@ Without a foot-height measurement the base height is leg odometry from the first
 (the feet start on the ground at height 0): no terrain is assumed. Contacts are estimated,
 not sensed: a point touches when the walker's gait schedule has it in stance, or, while the
 walker expects its touchdown, when its estimated height is within ``touch_margin_m`` of the
-ground under it. Only the schedule's stance points measure the velocity: a point just landed
+ground under it. Every touching point at rest measures the velocity: a point just landed
 (``settle_s``) only its horizontal part, a point whose foot rolls off it (``lift_margin_m``) none.
 The harness's observation has no accelerometer, so the velocity's process noise
 (``accel_sigma_mps2``) stands for the unmodelled acceleration. What it cannot see: the feet

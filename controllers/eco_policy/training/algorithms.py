@@ -169,7 +169,7 @@ class AlgoConfig:
     estimator_coef: float = 1.0
     """Weight of the estimator's regression loss (mean squared error in the critic frame's units)."""
     estimate_imu_bias: bool = True
-    """The estimator also estimates the error of the observed roll and pitch (the IMU's bias and
+    """With velocity_estimator: the estimator also estimates the error of the observed roll and pitch (the IMU's bias and
     noise), and the actor reads the attitude with that estimate removed. A/B under a +-0.05 rad bias
     from eco/v0.40 (docs/velocity_estimator.md): after the 20 warm-up iterations alone, with the
     actor unchanged, a 0.05 rad pitch bias moved the speed by +0.05 / -0.03 m/s instead of +0.20 /
@@ -189,6 +189,10 @@ class AlgoConfig:
             raise ValueError(f"unknown multiplier rule {self.multiplier_rule!r}; choose from {', '.join(MULTIPLIER_RULES)}")
         if len(self.pid_gains) != 3 or min(self.pid_gains) < 0:
             raise ValueError(f"pid_gains must be three non-negative numbers (Kp, Ki, Kd), got {self.pid_gains}")
+        if self.estimator_coef < 0:
+            raise ValueError(f"estimator_coef must be >= 0, got {self.estimator_coef}")
+        if self.velocity_estimator and not self.estimator_hidden:
+            raise ValueError("velocity_estimator needs estimator_hidden layers")
 
 
 @dataclass(frozen=True)
@@ -375,8 +379,8 @@ class ConstrainedPPO:
         """Run the epochs of minibatch updates; ``energy_cost_w`` / ``mirror_cost`` are this
         iteration's estimates of the constrained quantities (before the update).
 
-        ``actor_frozen``: only the value function(s) learn (a warm-up after --init-from); the
-        multipliers and the learning rate hold. ``bc_reference(obs) -> action mean`` with
+        ``actor_frozen``: only the value function(s) and the estimator learn (a warm-up after
+        --init-from); the multipliers and the learning rate hold. ``bc_reference(obs) -> action mean`` with
         ``bc_weight`` > 0 adds bc_weight * ||mu(s) - mu_ref(s)||^2 to the policy loss."""
         cfg = self.cfg
         if not actor_frozen:

@@ -7,6 +7,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
 
 from controllers.eco_policy.training import curriculum as C
 from controllers.eco_policy.training.algorithms import AlgoConfig
@@ -14,6 +15,16 @@ from controllers.eco_policy.training.env import EnvConfig
 from controllers.eco_policy.training.randomization import ObsNoise, Perturbations, Randomization
 from sim.harness import FallCriteria
 
+
+
+GATE_WINDOW = 10
+"""Iterations over which the gates and the threshold's hold rule average what they measure."""
+
+
+def time_between_falls_s(fall_rates: list[float], policy_dt_s: float) -> float:
+    """Mean robot time between falls (s) from per-step fall rates (inf: no fall)."""
+    rate = float(np.mean(fall_rates)) if len(fall_rates) else math.nan
+    return policy_dt_s / rate if rate > 0 else math.inf
 
 
 @dataclass(frozen=True)
@@ -62,15 +73,25 @@ class Pipeline:
     lambda_max: float = 1.0
     """Cap of ECO's multipliers from the energy phase on (the runaways began at lambda_energy 0.8-1.5)."""
     energy_ramp_iterations: int = 200
-    """Iterations over which the threshold moves from the gait's energy to the final one (PPO: the
-    energy phase's length)."""
+    """Equal steps in which the threshold moves from the gait's energy to the final one, at most one
+    per iteration (PPO: the energy phase's length)."""
     energy_tolerance: float = 0.1
     """energy ends once the ramp is over and the training energy of the last 10 iterations is within
     this fraction above the final threshold ..."""
-    energy_max_iterations: int = 400
-    """... or at this many iterations."""
+    energy_max_iterations: int = 600
+    """... or at this many iterations. The threshold steps down only while the energy follows it
+    (``TrainConfig.energy_limit_hold_tolerance`` = energy_tolerance): seed 0 of the fixed 200-iteration
+    ramp (30.9 -> 3.75 W) lagged at 1.3-2.5 x its threshold, lambda_E reached its cap and the
+    episodes fell from 24 s to 2 s (docs/training.md)."""
     ppo_energy_coef: float = 0.1
     """PPO's energy penalty in the energy phase (reward -coef * W)."""
+
+    def __post_init__(self):
+        if self.energy_tolerance < 0 or self.min_time_between_falls_s < 0:
+            raise ValueError("pipeline.energy_tolerance and pipeline.min_time_between_falls_s must be >= 0")
+        if self.energy_max_iterations < self.energy_ramp_iterations:
+            raise ValueError(f"pipeline.energy_max_iterations ({self.energy_max_iterations}) is below "
+                             f"energy_ramp_iterations ({self.energy_ramp_iterations}): the energy gate could never pass")
 
     def max_iterations(self, phase: str) -> float:
         return {"walk": self.walk_max_iterations, "track": self.track_max_iterations,
@@ -120,20 +141,46 @@ class TrainConfig:
     freeze_obs_norm: bool = False
     """Keep the observation normalizer as it is (a started actor keeps seeing the inputs it knows)."""
     energy_limit_schedule: tuple = ()
-    """(start_w, end_w, from_iteration, to_iteration): the energy threshold moves linearly from
-    start to end between the two iterations; () = algo.energy_limit_w throughout."""
+    """(start_w, end_w, from_iteration, to_iteration): the energy threshold moves from start to end
+    in equal steps between the two iterations (later with energy_limit_hold_tolerance);
+    () = algo.energy_limit_w throughout."""
+    energy_limit_hold_tolerance: float = math.inf
+    """With a schedule: its threshold takes its next step down only while the training energy of the
+    last 10 iterations is within this fraction above the threshold and the robots fall less than
+    once per pipeline.min_time_between_falls_s; it never moves faster than the schedule (inf: the
+    plain linear schedule). The pipeline's energy phase sets it to pipeline.energy_tolerance."""
     recipe: str = "single"
     """"pipeline": the phases walk -> track -> energy -> robust in one run, each entered by its
     gate (pipeline.py); "single": one phase, as configured."""
     pipeline: Pipeline = field(default_factory=Pipeline)
     """Gates and settings of the pipeline's phases."""
 
-    def energy_limit_w(self, iteration: int) -> float:
+    def __post_init__(self):
+        if self.energy_limit_hold_tolerance < 0:
+            raise ValueError(f"energy_limit_hold_tolerance must be >= 0, got {self.energy_limit_hold_tolerance}")
+
+    def scheduled_limit_w(self, iteration: int) -> float:
+        """The threshold (W) of the plain schedule at ``iteration``."""
         if not self.energy_limit_schedule:
             return self.algo.energy_limit_w
         start_w, end_w, first, last = self.energy_limit_schedule
         frac = min(max((iteration - first) / max(last - first, 1e-9), 0.0), 1.0)
         return start_w + frac * (end_w - start_w)
+
+    def next_limit_w(self, iteration: int, limit_w: float, recent: list[tuple[float, float]]) -> float:
+        """The threshold (W) to train ``iteration`` with, after ``limit_w`` last iteration, where ``recent``
+        are the (training energy W, fall rate) of the last GATE_WINDOW iterations, this one's included."""
+        if (math.isinf(self.energy_limit_hold_tolerance) or not self.energy_limit_schedule
+                or iteration <= self.energy_limit_schedule[2]):
+            return self.scheduled_limit_w(iteration)
+        energy_w = float(np.mean([e for e, _ in recent]))
+        steady = time_between_falls_s([f for _, f in recent], self.env.policy_dt_s) \
+            >= self.pipeline.min_time_between_falls_s
+        if not steady or energy_w > (1.0 + self.energy_limit_hold_tolerance) * limit_w:
+            return limit_w
+        start_w, end_w, first, last = self.energy_limit_schedule
+        step_w = abs(end_w - start_w) / max(last - first, 1)
+        return max(end_w, limit_w - step_w) if end_w <= start_w else min(end_w, limit_w + step_w)
 
     def bc_weight_at(self, iteration: int) -> float:
         if self.bc_weight <= 0 or iteration >= self.bc_until_iteration:
@@ -167,7 +214,10 @@ def config_from_dict(d: dict) -> TrainConfig:
     ramp = C.RobustRamp(**d["robust_ramp"]) if "robust_ramp" in d else C.RobustRamp(start_scale=1.0)
     # runs written before the curriculum existed trained without it
     curriculum = C.Curriculum(**d["curriculum"]) if "curriculum" in d else C.Curriculum(enabled=False)
-    pipeline = Pipeline(**tuples(d["pipeline"])) if "pipeline" in d else Pipeline()
+    # the robust phase had a gate of its own before it ran to the end of the run
+    retired = ("robust_hold_iterations", "robust_max_iterations")
+    pipeline = Pipeline(**{k: v for k, v in tuples(d["pipeline"]).items() if k not in retired}) \
+        if "pipeline" in d else Pipeline()
     nested = ("env", "algo", "curriculum", "robust_ramp", "pipeline")
     rest = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k not in nested}
     # runs written before the state estimator existed trained without it

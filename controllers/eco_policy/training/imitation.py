@@ -459,7 +459,7 @@ def checkpoint_blob(student: ActorCritic, cfg: ImitationConfig, info: dict) -> d
 
     train_cfg = TrainConfig(env=student_env_config(cfg), algo=dataclasses.replace(
         AlgoConfig(), actor_hidden=tuple(cfg.actor_hidden), critic_hidden=(8,), init_std=0.1,
-        velocity_estimator=False))  # the student is a plain actor
+        velocity_estimator=False, estimate_imu_bias=False))  # the student is a plain actor
     return {"format": FORMAT, "config": {**config_to_dict(train_cfg), "imitation": dataclasses.asdict(cfg)},
             "policy": student.state_dict(), "assist_scale": 0.0, "reference_scale": 0.0, "imitation": info}
 

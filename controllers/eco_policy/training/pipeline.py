@@ -7,9 +7,11 @@
 2. **track**: the walker-start rollout (102 x 240, GAE lambda 1), the commands of the energy
    phase and the gait-cycle speed term: ends when the speed is on the command.
 3. **energy**: at nominal physics, ECO's threshold moves from the gait's own training energy
-   (measured at the phase's start: no cliff) to ``energy_threshold_j``, with the PID multiplier;
-   PPO's penalty is ``ppo_energy_coef``. Ends once the ramp is over and the energy is within
-   ``energy_tolerance`` of the threshold (PPO: after the ramp's iterations). Energy comes before
+   (measured at the phase's start: no cliff) to ``energy_threshold_j``, with the PID multiplier,
+   in ``energy_ramp_iterations`` steps, each taken only while the energy is within
+   ``energy_tolerance`` of the threshold and the fall gate holds; PPO's penalty is
+   ``ppo_energy_coef``. Ends once the threshold is final and the energy within ``energy_tolerance``
+   of it (PPO: after the ramp's iterations). Energy comes before
    robustness: under the randomization at r = 0.4-0.5 the descent did not move from 11-12 W
    (eco/v0.30) in 130 iterations, and a gait trained robust first sat at 35 W; at nominal physics
    the same rule took eco/v0.30 from 9.2 W to 2.5 W in 170 iterations (eco/v0.40).
@@ -18,7 +20,8 @@
    ``robust_max_scale``, with the energy constraint in force throughout (the multipliers move
    during the ramp). Runs to the end of the run.
 
-Every phase change is appended to phases.json (phase, reason, iteration, what was measured);
+Every phase change is appended to phases.json (phase, reason, iteration, what was measured) and
+the exact resume state at the change is kept in snapshots/PHASE-itNNNNN/;
 config.json is the current phase's configuration, so ``--resume`` continues the phase it was
 in and the phases after it.
 """
@@ -28,12 +31,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from controllers.eco_policy.training.config import Pipeline, WalkerStart, robust_env
+from controllers.eco_policy.training.config import GATE_WINDOW, Pipeline, WalkerStart, robust_env, time_between_falls_s
 from controllers.eco_policy.training.curves import read_progress
 from controllers.eco_policy.training.trainer import Trainer
 
@@ -41,27 +45,32 @@ PHASES = ("walk", "track", "energy", "robust")
 """The phases in their order (Pipeline: their gates and settings)."""
 
 
-def recent_time_between_falls_s(rows: list[dict], policy_dt_s: float, last: int = 10) -> float:
-    rate = float(np.mean([r["fall_rate"] for r in rows[-last:]])) if rows else math.nan
-    return policy_dt_s / rate if rate > 0 else math.inf
+def recent_time_between_falls_s(rows: list[dict], policy_dt_s: float) -> float:
+    return time_between_falls_s([r["fall_rate"] for r in rows[-GATE_WINDOW:]], policy_dt_s)
 
 
-def gate_passed(phase: str, rows: list[dict], p: Pipeline, policy_dt_s: float, constrained: bool = True) -> bool:
+def gate_passed(phase: str, rows: list[dict], p: Pipeline, policy_dt_s: float, constrained: bool = True,
+                final_limit_w: float | None = None) -> bool:
     """The phase's own gate over its rows so far (one progress row per iteration); ``constrained``:
-    the energy is a constraint with a threshold (ECO), not a penalty (PPO)."""
+    the energy is a constraint with a threshold (ECO), not a penalty (PPO), whose ramp is over once
+    the threshold has reached ``final_limit_w`` (W, needed for that case)."""
     steady = recent_time_between_falls_s(rows, policy_dt_s) >= p.min_time_between_falls_s
     if phase == "walk":
         k = p.walk_hold_iterations
         return len(rows) >= k and all(not r["curriculum_weight"] > 0 for r in rows[-k:]) and steady
     if phase == "track":
-        ratio = float(np.mean([r["speed_ratio"] for r in rows[-10:]])) if rows else math.nan
+        ratio = float(np.mean([r["speed_ratio"] for r in rows[-GATE_WINDOW:]])) if rows else math.nan
         return len(rows) >= p.track_min_iterations and abs(ratio - 1.0) <= p.track_speed_tolerance and steady
     if phase == "energy":
         if len(rows) < p.energy_ramp_iterations or not steady:
             return False
         if not constrained:
             return True
-        energy = float(np.mean([r["energy_cost_w"] for r in rows[-10:]]))
+        if final_limit_w is None:
+            raise ValueError("the constrained energy gate needs final_limit_w")
+        if rows[-1]["energy_limit_w"] > final_limit_w + 1e-9:
+            return False
+        energy = float(np.mean([r["energy_cost_w"] for r in rows[-GATE_WINDOW:]]))
         return energy <= (1.0 + p.energy_tolerance) * rows[-1]["energy_limit_w"]
     return False
 
@@ -81,9 +90,9 @@ def next_phase_config(cfg, phase: str, rows: list[dict]):
             return dataclasses.replace(cfg, env=dataclasses.replace(env, reward_scales_override=tuple(scales.items())))
         episode_s, first = env.episode_length_s, int(rows[-1]["iteration"]) if rows else 0
         end_w = p.energy_threshold_j / episode_s
-        start_w = max(float(np.mean([r["energy_cost_w"] for r in rows[-10:]])) if rows else end_w, end_w)
+        start_w = max(float(np.mean([r["energy_cost_w"] for r in rows[-GATE_WINDOW:]])) if rows else end_w, end_w)
         algo = dataclasses.replace(algo, multiplier_rule="pid", energy_limit_w=end_w, lambda_max=p.lambda_max)
-        return dataclasses.replace(cfg, algo=algo,
+        return dataclasses.replace(cfg, algo=algo, energy_limit_hold_tolerance=p.energy_tolerance,
                                    energy_limit_schedule=(start_w, end_w, first, first + p.energy_ramp_iterations))
     if phase == "robust":
         env = robust_env(env, True)
@@ -112,6 +121,15 @@ def phase_rows(out: Path, first_iteration: int) -> list[dict]:
     return [r for r in rows if r["iteration"] > first_iteration]
 
 
+def keep_phase_start(out: Path, phase: str, iteration: int) -> None:
+    """Copy the exact resume state at a phase's start to snapshots/PHASE-itNNNNN/, so that another
+    setting of that phase can be tried from the same state: ``--resume`` that folder (or a copy)."""
+    keep = Path(out) / "snapshots" / f"{phase}-it{iteration:05d}"
+    keep.mkdir(parents=True, exist_ok=True)
+    for name in ("resume.pt", "checkpoint.pt", "config.json", "phases.json", "progress.csv"):
+        shutil.copyfile(Path(out) / name, keep / name)
+
+
 def run(cfg, out: Path, resume: bool, progress: bool = True):
     """Train every phase from the current one on, up to ``cfg.iterations`` in all; returns the last trainer."""
     out = Path(out)
@@ -125,24 +143,28 @@ def run(cfg, out: Path, resume: bool, progress: bool = True):
     try:
         while True:
             limit = first + cfg.pipeline.max_iterations(phase)
-            dt, constrained = trainer.cfg.env.policy_dt_s, cfg.algo.algo != "ppo"
 
-            def stop(row, phase=phase):
+            def passed() -> bool:
+                return gate_passed(phase, rows, cfg.pipeline, trainer.cfg.env.policy_dt_s,
+                                   trainer.cfg.algo.algo != "ppo", trainer.cfg.algo.energy_limit_w)
+
+            def stop(row) -> bool:
                 rows.append(row)
-                return gate_passed(phase, rows, cfg.pipeline, dt, constrained) or row["iteration"] >= limit
+                return passed() or row["iteration"] >= limit
 
             trainer.train(progress=progress, stop=stop, bar=bar)
             if trainer.iteration >= cfg.iterations or phase == PHASES[-1]:
                 return trainer
-            reason = "gate" if gate_passed(phase, rows, cfg.pipeline, dt, constrained) else "max iterations"
-            measured = {"speed_ratio": float(np.mean([r["speed_ratio"] for r in rows[-10:]])),
-                        "energy_cost_w": float(np.mean([r["energy_cost_w"] for r in rows[-10:]])),
-                        "time_between_falls_s": recent_time_between_falls_s(rows, dt)}
+            reason = "gate" if passed() else "max iterations"
+            measured = {"speed_ratio": float(np.mean([r["speed_ratio"] for r in rows[-GATE_WINDOW:]])),
+                        "energy_cost_w": float(np.mean([r["energy_cost_w"] for r in rows[-GATE_WINDOW:]])),
+                        "time_between_falls_s": recent_time_between_falls_s(rows, trainer.cfg.env.policy_dt_s)}
             phase = PHASES[PHASES.index(phase) + 1]
             cfg = next_phase_config(trainer.cfg, phase, rows)
             first, rows = trainer.iteration, []
             trainer = Trainer(cfg, out, resume=True)
             trainer.record_phase({"phase": phase, "reason": reason, "measured_before": measured})
+            keep_phase_start(out, phase, first)
             bar.set_description(f"{cfg.algo.algo} {phase}")
     finally:
         bar.close()

@@ -20,7 +20,8 @@ from controllers.eco_policy.policy import CheckpointError, load_checkpoint
 from controllers.eco_policy.store import from_repo
 from controllers.eco_policy.training import curriculum as C
 from controllers.eco_policy.training.algorithms import ConstrainedPPO
-from controllers.eco_policy.training.config import TrainConfig, config_to_dict, robustness_on
+from controllers.eco_policy.training.config import GATE_WINDOW, TrainConfig, config_to_dict, robustness_on
+from controllers.eco_policy.training.curves import read_progress
 from controllers.eco_policy.training.env import BruceVecEnv
 from controllers.eco_policy.training.run_files import append_phase, append_progress, save_atomic, truncate_progress
 from controllers.eco_policy.training.storage import RolloutStorage
@@ -83,6 +84,8 @@ class Trainer:
         self.ep_return, self.ep_length = np.zeros(n), np.zeros(n, dtype=np.int64)
         self.obs, self.critic_obs = self.env.reset()
         self.bc_reference = None
+        self.recent_rows: list[tuple[float, float]] = []
+        """(training energy W, fall rate) of the last GATE_WINDOW iterations: what the threshold's hold rule reads."""
         if cfg.init_from:
             self.bc_reference = self._start_from(from_repo(cfg.init_from), fresh=not resume)
         if resume:
@@ -107,6 +110,15 @@ class Trainer:
             raise CheckpointError(f"--init-from {path}: actor layers {start_cfg['algo']['actor_hidden']} differ from "
                                   f"this run's {list(self.cfg.algo.actor_hidden)}; use --actor-hidden "
                                   + " ".join(map(str, start_cfg["algo"]["actor_hidden"])))
+        if start.estimator is not None:
+            theirs = [tuple(p.shape) for p in start.estimator.parameters()]
+            if self.policy.estimator is None or theirs != [tuple(p.shape) for p in self.policy.estimator.parameters()]:
+                raise CheckpointError(
+                    f"--init-from {path}: its state estimator (layers {start_cfg['algo']['estimator_hidden']}, IMU "
+                    f"error {'on' if start.estimate_imu_bias else 'off'}) differs from this run's; use "
+                    f"--algo.velocity-estimator true --algo.estimator-hidden "
+                    f"{','.join(map(str, start_cfg['algo']['estimator_hidden']))} "
+                    f"--algo.estimate-imu-bias {str(start.estimate_imu_bias).lower()}")
         if fresh:
             self.policy.start_from(start)
             if self.cfg.keep_start_std:
@@ -207,9 +219,10 @@ class Trainer:
         with torch.no_grad():
             estimate = self.policy.estimator(self.policy.obs_norm(batch.obs))
         rms = lambda e: float(e.square().mean().sqrt())
-        out["estimator_vx_error_mps"] = rms((estimate[:, 0] - batch.estimator_target[:, 0]) / spec.OBS_SCALES["lin_vel"])
+        vx, pitch = spec.ESTIMATE_VX, spec.ESTIMATE_PITCH_ERROR
+        out["estimator_vx_error_mps"] = rms((estimate[:, vx] - batch.estimator_target[:, vx]) / spec.OBS_SCALES["lin_vel"])
         if self.policy.estimate_imu_bias:
-            out["estimator_pitch_error_rad"] = rms(estimate[:, 4] - batch.estimator_target[:, 4])
+            out["estimator_pitch_error_rad"] = rms(estimate[:, pitch] - batch.estimator_target[:, pitch])
         return out
 
     def scales(self) -> tuple[float, float]:
@@ -233,7 +246,8 @@ class Trainer:
             self.robust_scale = C.next_robust_scale(self.robust_scale, gate, self.cfg.robust_ramp)
         mirror = self.mirror_cost(batch.obs)
         stats.update(self.estimator_errors(batch))
-        self.learner.energy_limit_w = self.cfg.energy_limit_w(self.iteration)
+        self.recent_rows = (self.recent_rows + [(stats["energy_cost_w"], stats["fall_rate"])])[-GATE_WINDOW:]
+        self.learner.energy_limit_w = self.cfg.next_limit_w(self.iteration, self.learner.energy_limit_w, self.recent_rows)
         frozen = self.iteration < self.cfg.critic_warmup_iterations
         if self.cfg.init_from and self.iteration == self.cfg.critic_warmup_iterations:
             self.learner.restart_actor(self.cfg.actor_start_lr)
@@ -297,7 +311,7 @@ class Trainer:
                       "curriculum_weight": self.weight, "trained_scales": self.trained_scales,
                       "robust_scale": self.robust_scale,
                       "env": self.env.get_state(), "obs": self.obs, "critic_obs": self.critic_obs,
-                      "ep_return": self.ep_return, "ep_length": self.ep_length,
+                      "ep_return": self.ep_return, "ep_length": self.ep_length, "recent_rows": self.recent_rows,
                       "torch_rng": torch.get_rng_state(), "generator": self.generator.get_state()},
                      self.out / "resume.pt")
 
@@ -326,6 +340,12 @@ class Trainer:
         torch.set_rng_state(state["torch_rng"])
         self.generator.set_state(state["generator"])
         truncate_progress(self.out / "progress.csv", self.iteration)  # the CSV continues seamlessly
+        if "recent_rows" in state:
+            self.recent_rows = [tuple(r) for r in state["recent_rows"]]
+        else:  # saved before the hold rule kept its memory: the same rows, from the log
+            logged = read_progress(self.out) if (self.out / "progress.csv").exists() else {}
+            self.recent_rows = list(zip(logged.get("energy_cost_w", [])[-GATE_WINDOW:],
+                                        logged.get("fall_rate", [])[-GATE_WINDOW:]))
 
     def train(self, progress: bool = True, stop=None, bar=None) -> None:
         """Iterate up to ``cfg.iterations``, or until ``stop(row)`` of an iteration's row is true
