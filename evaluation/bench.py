@@ -13,10 +13,11 @@ import time
 import mujoco
 
 from controllers.registry import make
-from sim.harness import EpisodeConfig, Simulation, run_episode
+from sim.harness import EpisodeConfig, run_episode
+from sim.mujoco_engine import MujocoEngine
 
 
-def raw_steps_per_s(sim: Simulation, n: int) -> float:
+def raw_steps_per_s(sim: MujocoEngine, n: int) -> float:
     sim.reset()
     start = time.perf_counter()
     for _ in range(n):
@@ -24,7 +25,7 @@ def raw_steps_per_s(sim: Simulation, n: int) -> float:
     return n / (time.perf_counter() - start)
 
 
-def harness_steps_per_s(sim: Simulation, seconds: float) -> float:
+def harness_steps_per_s(sim: MujocoEngine, seconds: float) -> float:
     config = EpisodeConfig(duration_s=seconds)
     start = time.perf_counter()
     result = run_episode(make("stand"), config, sim)
@@ -37,7 +38,7 @@ def main(argv=None) -> None:
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement")
     p.add_argument("--repeats", type=int, default=3, help="best of this many")
     args = p.parse_args(argv)
-    sim = Simulation()
+    sim = MujocoEngine()
     sim.configure(make("stand"))  # same actuation (PD) for the raw loop
     n = int(args.seconds / sim.model.opt.timestep)
     raw = max(raw_steps_per_s(sim, n) for _ in range(args.repeats))

@@ -171,12 +171,13 @@ def controller_fingerprints(controllers) -> dict[str, str]:
 
 
 def check_engine(engine: str) -> None:
-    """A UsageError, in one line, when the engine's package is not installed."""
-    if engine == "drake":
-        try:
-            import pydrake  # noqa: F401
-        except ImportError:
-            raise UsageError("--engine drake needs Drake's Python package: pip install -e \".[test,ray]\" installs it")
+    """A UsageError, in one line, when the engine is unknown or a package it needs is not installed."""
+    from sim.engine import engine_class
+
+    try:
+        engine_class(engine).check_installed()
+    except (ValueError, ImportError) as exc:
+        raise UsageError(f"--engine {engine}: {exc}") from None
 
 
 def output_folder(out: Path | None, kind: str) -> Path:

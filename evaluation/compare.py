@@ -56,7 +56,7 @@ from evaluation.trials import (
 )
 from sim.actuator import BEAR_KOALA, COPPER_LOSS_BAND
 from sim.files import write_text_atomic
-from sim.harness import ENGINES
+from sim.engine import DEFAULT_ENGINE, ENGINES, engine_class
 from sim.metrics import ELECTRICAL_METRICS, band_metric
 
 BAND_METRICS = tuple(band_metric(m, level) for m in ELECTRICAL_METRICS for level in COPPER_LOSS_BAND)
@@ -117,10 +117,6 @@ creation included, on this 2-core machine, 2026-12-17: ``mpc`` 1.72-1.73, ``cent
 ``LABEL=CHECKPOINT`` count as "policy"; any other controller: 1.0."""
 WORKER_START_S = 5.0
 """Start-up of one worker process (imports, model, first controller), for the same estimate."""
-ENGINE_CPU_S_PER_SIM_S = {"mujoco": 0.0, "drake": 0.7}
-"""CPU seconds an engine adds per simulated second over MuJoCo, for the same estimate (Drake's
-point-contact step with the harness's Python around it: 0.44-0.7 ms per 1 ms step measured on
-this 2-core machine, 2026-12-17)."""
 
 
 def parse_vary(texts: list[str]) -> dict:
@@ -141,11 +137,7 @@ def check_physics(physics: dict, engine: str) -> None:
     from sim.physics import PhysicsVariation
 
     try:
-        variation = PhysicsVariation(**physics)
-        if engine == "drake":
-            from sim.drake_engine import check_supported
-
-            check_supported(variation)
+        engine_class(engine).check_variation(PhysicsVariation(**physics))
     except (ValueError, TypeError) as exc:
         raise UsageError(str(exc)) from None
 
@@ -168,7 +160,7 @@ class CompareSettings:
     condition: str = field(default="varied", metadata=option(
         "what differs between repeated runs: varied = the initial state and {varied}; nominal = only the initial "
         "state ({initial})", choices=CONDITIONS))
-    engine: str = field(default="mujoco", metadata=option(
+    engine: str = field(default=DEFAULT_ENGINE, metadata=option(
         "physics engine: mujoco, or drake (the same robot, actuator law, sensors and metrics in Drake's "
         "MultibodyPlant: sim/drake_engine.py)", choices=ENGINES))
     physics: dict = field(default_factory=dict, metadata=option(
@@ -239,18 +231,6 @@ class Comparison:
 def condition_identity(condition: str) -> dict:
     """What a summary records of the condition (the varied one's parameters)."""
     return VariedCondition().identity() if condition == "varied" else {"name": "nominal"}
-
-
-def engine_text(engine: str) -> str:
-    """The report's line on the physics engine."""
-    if engine == "mujoco":
-        return "Physics engine: MuJoCo (`sim/harness.py`)."
-    from sim.drake_engine import engine_identity
-
-    ident = engine_identity()
-    contact = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in ident["contact"].items())
-    return (f"Physics engine: Drake {ident['version']} (`sim/drake_engine.py`: the same MJCF, actuator law, "
-            f"sensors and metrics; point contact: {contact}).")
 
 
 def controller_notes(names: list[str]) -> list[str]:
@@ -464,7 +444,7 @@ def write_summary(out: Path, records: list[dict], settings: CompareSettings, com
         "mean ± half-width of the 95 % confidence interval of the mean (t-interval, n - 1 degrees of freedom) "
         "over the runs that did not fall or fail (std and every metric in stats.csv and summary.json).", "",
         condition_text(settings, records), "",
-        engine_text(settings.engine), "",
+        engine_class(settings.engine).describe(), "",
         state_text(records), "",
     ]
     if settings.physics:
@@ -551,8 +531,8 @@ def estimate_s(specs: list[TrialSpec], jobs: int) -> float:
     """Wall-clock estimate of running ``specs`` on ``jobs`` workers from :data:`REAL_TIME_FACTOR`."""
     if not specs:
         return 0.0
-    cpu = [s.duration_s / REAL_TIME_FACTOR.get(kind_of(s.controller), 1.0) + s.duration_s * ENGINE_CPU_S_PER_SIM_S[s.engine]
-           for s in specs]
+    cpu = [s.duration_s / REAL_TIME_FACTOR.get(kind_of(s.controller), 1.0)
+           + s.duration_s * engine_class(s.engine).extra_cpu_s_per_sim_s for s in specs]
     workers = min(jobs, len(specs))
     return WORKER_START_S + max(sum(cpu) / workers, max(cpu))
 

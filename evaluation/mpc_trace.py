@@ -1,6 +1,6 @@
 """Capture point against the support region in one run of the comparison's ``varied`` condition.
 
-    python -m evaluation.mpc_trace --speed 0.15 --seed 2 --out docs/mpc_capture_0.15_s2.png
+    python -m evaluation.mpc_trace --speed 0.15 --seed 2 --out docs/mpc/capture_0.15_s2.png
     python -m evaluation.mpc_trace --speed 0.15 --seed 2 --no-guard     (the former controller)
 
 Runs ``centroidal_mpc`` (with or without its DCM guard, ``CentroidalConfig.dcm_guard``) through

@@ -49,10 +49,11 @@ from evaluation.cli import (
 )
 from evaluation.parallel import EXECUTORS, default_jobs, run_parallel
 from evaluation.trials import (
-    StoredTask, current_fingerprints, digest, load_records, summary_records, with_engine, write_json_atomic,
+    StoredTask, current_fingerprints, digest, load_records, single_thread_numerics, summary_records, with_engine,
+    write_json_atomic,
 )
 from sim.files import write_text_atomic
-from sim.harness import ENGINES
+from sim.engine import DEFAULT_ENGINE, ENGINES
 
 DIRECTIONS_DEG = tuple(range(0, 360, 45))
 MOMENTS = ("liftoff_left", "liftoff_right")
@@ -79,8 +80,8 @@ class PushTask(StoredTask):
     directions_deg: tuple = DIRECTIONS_DEG
     fingerprint: str = ""
     """:func:`evaluation.trials.controller_fingerprint` of the controller."""
-    engine: str = "mujoco"
-    """Physics engine of every trial (:data:`sim.harness.ENGINES`)."""
+    engine: str = DEFAULT_ENGINE
+    """Physics engine of every trial (:data:`sim.engine.ENGINES`)."""
 
     def identity(self) -> dict:
         """The task's fields, the engine as :func:`evaluation.trials.with_engine` gives it."""
@@ -352,7 +353,8 @@ def run_refine_task(task: RefineTask, on_trial=None) -> dict:
 
 def run_any(task, on_trial=None) -> dict:
     """:func:`run_refine_task` or :func:`run_task`, by the task's type (one entry point for the executors)."""
-    return run_refine_task(task, on_trial) if isinstance(task, RefineTask) else run_task(task, on_trial)
+    with single_thread_numerics():
+        return run_refine_task(task, on_trial) if isinstance(task, RefineTask) else run_task(task, on_trial)
 
 
 def trial_budget(task) -> int:
@@ -605,7 +607,7 @@ class PushSweepSettings:
         f"foot) until the bracket is this wide [deg], at least {MIN_REFINE_DEG:g}; 0 = grid only",
         parse=parse_refine_deg))
     seed: int = field(default=0, metadata=option("seed of the walking episode before the push"))
-    engine: str = field(default="mujoco", metadata=option("physics engine (as in evaluation.compare)", choices=ENGINES))
+    engine: str = field(default=DEFAULT_ENGINE, metadata=option("physics engine (as in evaluation.compare)", choices=ENGINES))
     jobs: int = field(default_factory=default_jobs, metadata=option("worker processes"))
     executor: str = field(default="local", metadata=option("local process pool or a Ray cluster", choices=EXECUTORS))
     ray_address: str | None = field(default=None, metadata=option(

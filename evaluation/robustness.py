@@ -36,7 +36,7 @@ from evaluation.cli import (
 from evaluation.parallel import default_jobs, run_parallel
 from evaluation.trials import TrialSpec, clean_floats, load_trials, run_trial, write_json_atomic
 from sim.files import write_text_atomic
-from sim.harness import ENGINES
+from sim.engine import DEFAULT_ENGINE, ENGINES, engine_class
 from sim.physics import PhysicsVariation, parse_variation, variation_names
 
 
@@ -85,7 +85,7 @@ class RobustnessSettings:
     """(field of :class:`sim.physics.PhysicsVariation`, its values) per variation."""
     grid: bool = field(default=False, metadata=option("every combination of the variations, not one at a time"))
     jobs: int = field(default_factory=default_jobs, metadata=option("worker processes"))
-    engine: str = field(default="mujoco", metadata=option(
+    engine: str = field(default=DEFAULT_ENGINE, metadata=option(
         "physics engine (as in evaluation.compare); drake refuses the variations it does not simulate", choices=ENGINES))
     out: Path | None = field(default=None, metadata=option("output folder (default: results/robustness-<timestamp>)",
                                                            parse=Path))
@@ -95,14 +95,11 @@ class RobustnessSettings:
             changes = self.conditions
         except (ValueError, TypeError) as exc:
             raise UsageError(str(exc)) from None
-        if self.engine == "drake":
-            from sim.drake_engine import check_supported
-
-            try:
-                for c in changes:
-                    check_supported(PhysicsVariation(**c))
-            except ValueError as exc:
-                raise UsageError(f"--vary: {exc}") from None
+        try:
+            for c in changes:
+                engine_class(self.engine).check_variation(PhysicsVariation(**c))
+        except ValueError as exc:
+            raise UsageError(f"--vary: {exc}") from None
         if not math.isfinite(self.speed_mps) or abs(self.speed_mps) > 1.0:
             raise UsageError(f"--speed must be a finite speed within +-1 m/s, got {self.speed_mps}")
         if not (math.isfinite(self.duration_s) and self.duration_s > 0) or not 0 <= self.warmup_s < self.duration_s:

@@ -34,6 +34,7 @@ from evaluation.robustness import Robustness, RobustnessSettings, condition_labe
 from sim.files import write_text_atomic
 
 ENGINES_COMPARED = ("mujoco", "drake")
+"""The reference engine, then the one compared with it (names in :data:`sim.engine.ENGINES`)."""
 CONTROLLERS = "mpc,centroidal_mpc,ppo,eco,student"
 LEARNED = ("ppo", "eco", "student")
 SPEED_TOLERANCE = 0.15
@@ -158,7 +159,7 @@ def verdict(name: str, groups: dict[str, dict], speeds: list[float]) -> tuple[bo
     """(transfers, reasons): None while either engine lacks a speed's runs."""
     reasons = []
     for v in speeds:
-        mj, dk = groups["mujoco"].get((name, v)), groups["drake"].get((name, v))
+        mj, dk = (groups[e].get((name, v)) for e in ENGINES_COMPARED)
         if mj is None or dk is None:
             return None, [f"no {'MuJoCo' if mj is None else 'Drake'} runs at {v:g} m/s yet"]
         if dk["falls"] or dk["failures"]:
@@ -203,7 +204,7 @@ def trace_figure(records: dict[str, Path], label: str, path: Path) -> Path:
         with np.load(rec) as f:
             t, qpos, qvel, touch = f["t"], f["qpos"], f["qvel"], f["foot_touch_n"]
         keep = t <= 8.0
-        style = "-" if engine == "mujoco" else "--"
+        style = ("-", "--")[ENGINES_COMPARED.index(engine)]
         axes[0].plot(t[keep], qpos[keep, 2], style, label=engine)
         window = 200
         axes[1].plot(t[keep], np.convolve(qvel[:, 0], np.ones(window) / window, mode="same")[keep], style, label=engine)
@@ -232,7 +233,7 @@ def write_report(parts: Parts, out: Path, s: Settings, command: str) -> str:
     figures = out.parent / out.stem
     figures.mkdir(parents=True, exist_ok=True)
     lines = ["# Sim-to-sim: every controller in MuJoCo and in Drake", "",
-             f"Made by `{command}`. MuJoCo {mujoco.__version__} (`sim/harness.py`) and Drake {ident['version']} "
+             f"Made by `{command}`. MuJoCo {mujoco.__version__} (`sim/mujoco_engine.py`) and Drake {ident['version']} "
              "(`sim/drake_engine.py`): the same MJCF, the same leg PD law and ±10.5 Nm clamp evaluated at 1 kHz, "
              "the same observations, commands, pushes, fall criteria, records and metric code. Drake's contact: "
              + ", ".join(f"{k} {v}" for k, v in ident["contact"].items()) + ". What Drake does not model: "
@@ -248,7 +249,7 @@ def write_report(parts: Parts, out: Path, s: Settings, command: str) -> str:
              "|---|---|---|---|---|---|"]
     for name in controllers:
         for v in speeds:
-            mj, dk = groups["mujoco"].get((name, v)), groups["drake"].get((name, v))
+            mj, dk = (groups[e].get((name, v)) for e in ENGINES_COMPARED)
             cell = lambda g, key, f="{:.3f}": "-" if g is None else _fmt(g.get(key), f)
             falls = lambda g: "-" if g is None else f"{g['falls']}/{g['runs']}"
             lines.append(f"| `{name}` | {v:.2f} | {falls(mj)} / {falls(dk)} | {cell(mj, 'speed_mean_mps_mean')} / "
@@ -296,7 +297,7 @@ def write_report(parts: Parts, out: Path, s: Settings, command: str) -> str:
             for e in ENGINES_COMPARED:
                 diag_rows.append((name, e, diag[e]))
             text += ". " + what_differs(diag)
-            mj, dk = groups["mujoco"].get((name, TRACE_SPEED)), groups["drake"].get((name, TRACE_SPEED))
+            mj, dk = (groups[e].get((name, TRACE_SPEED)) for e in ENGINES_COMPARED)
             if stiff.get(name) is not None and mj and dk:
                 text += (f" At {TRACE_SPEED:g} m/s MuJoCo walks it at {_fmt(mj['speed_mean_mps_mean'])} m/s, Drake at "
                          f"{_fmt(dk['speed_mean_mps_mean'])}, MuJoCo with the stiffer contact ({stiffer}) at "
@@ -321,7 +322,7 @@ def write_report(parts: Parts, out: Path, s: Settings, command: str) -> str:
 
 def what_differs(diag: dict[str, dict]) -> str:
     """One sentence on the largest differences of Drake's gait from MuJoCo's: contacts, slip, timing."""
-    mj, dk = diag["mujoco"], diag["drake"]
+    mj, dk = (diag[e] for e in ENGINES_COMPARED)
     parts = []
     if dk["fell"]:
         parts.append(f"in Drake run 0 fell at {dk['fall_time_s']:.1f} s")

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.files import write_text_atomic
+from sim.engine import DEFAULT_ENGINE, engine_class
 from sim.harness import EpisodeConfig, VelocityCommand, run_episode
 from sim.metrics import metrics_identity, metrics_of
 from sim.physics import PhysicsVariation
@@ -66,8 +67,8 @@ class TrialSpec(StoredTask):
     condition: dict = field(default_factory=dict)
     """The evaluation condition that made ``pushes`` from the seed (:meth:`VariedCondition.identity`);
     empty: nominal, ``pushes`` as given."""
-    engine: str = "mujoco"
-    """Physics engine of the trial (:data:`sim.harness.ENGINES`)."""
+    engine: str = DEFAULT_ENGINE
+    """Physics engine of the trial (:data:`sim.engine.ENGINES`)."""
 
     def identity(self) -> dict:
         out = {k: v for k, v in asdict(self).items() if k != "record_path"}
@@ -137,25 +138,12 @@ class VariedCondition:
                 f"heading), the first {a[0]:g}-{a[1]:g} s after the warm-up, then every {i[0]:g}-{i[1]:g} s")
 
 
-def engine_identity(engine: str) -> dict | None:
-    """What of a physics engine goes into a trial's identity: None for MuJoCo (the identity
-    trials had before a second engine existed); for Drake its name, version and contact
-    parameters, so a result is never reused across engines or contact settings."""
-    from sim.harness import ENGINES
-
-    if engine not in ENGINES:
-        raise ValueError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
-    if engine == "mujoco":
-        return None
-    from sim.drake_engine import engine_identity as drake_identity
-
-    return drake_identity()
-
-
 def with_engine(fields: dict, engine: str) -> dict:
-    """An identity's ``fields`` with the engine's :func:`engine_identity` in place of its name,
-    left out for MuJoCo (the identity results had before a second engine)."""
-    ident = engine_identity(engine)
+    """An identity's ``fields`` with the engine's :meth:`sim.engine.Engine.identity` in place of
+    its name (for Drake its name, version and contact parameters, so a result is never reused
+    across engines or contact settings), left out where that is None (MuJoCo: the identity
+    results had before a second engine)."""
+    ident = engine_class(engine).identity()
     return {**{k: v for k, v in fields.items() if k != "engine"}, **({} if ident is None else {"engine": ident})}
 
 
@@ -218,7 +206,7 @@ def run_trial(spec: TrialSpec) -> dict:
                 metrics_key=METRICS_KEY, engine=spec.engine)
     try:
         controller = make(spec.controller, **spec.controller_kwargs)
-        with single_thread_torch():
+        with single_thread_numerics():
             result = run_episode(controller, episode_config(spec))
         if spec.record_path:
             result.save(spec.record_path)
@@ -244,17 +232,22 @@ def run_trial(spec: TrialSpec) -> dict:
 
 
 @contextmanager
-def single_thread_torch():
-    """One torch thread while a trial runs (when a controller has imported torch), the caller's
-    setting restored after: a policy's batch-1 forward pass gains nothing from threads, and
-    with every core busy (parallel trials, trainings) its thread pool's waiting made a learned
-    controller 10-20x slower. The actions are the same (checked: identical trajectories)."""
+def single_thread_numerics():
+    """One torch thread (when a controller has imported torch) and one BLAS thread while a trial
+    runs, the caller's settings restored after. A policy's batch-1 forward pass gains nothing from
+    threads, and with every core busy (parallel trials, trainings) its thread pool's waiting made a
+    learned controller 10-20x slower (the actions are the same: identical trajectories). BLAS
+    threads split the MPC's sums in an order that changes from run to run: the same mpc trial
+    differed by up to 1.4e-8 in its metrics, at one thread by 5e-12."""
+    from threadpoolctl import threadpool_limits
+
     torch = sys.modules.get("torch")
     before = torch.get_num_threads() if torch is not None else 1
     if before != 1:
         torch.set_num_threads(1)
     try:
-        yield
+        with threadpool_limits(limits=1, user_api="blas"):
+            yield
     finally:
         if before != 1:
             torch.set_num_threads(before)

@@ -54,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--keep-open", action="store_true", help="keep the live view's server up after the episode (Ctrl-C ends)")
     args = p.parse_args(argv)
 
-    from sim.harness import EpisodeConfig, Simulation, VelocityCommand, run_episode
+    from sim.harness import EpisodeConfig, VelocityCommand, run_episode
+    from sim.mujoco_engine import MujocoEngine
 
     def fail(message: str) -> int:
         print(f"error: {message}", file=sys.stderr)
@@ -106,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         physics = PhysicsVariation(**changes)
     except (ValueError, TypeError) as exc:
         return fail(str(exc))
-    sim = Simulation(terrain=physics.terrain)
+    sim = MujocoEngine(terrain=physics.terrain)
     config = EpisodeConfig(duration_s=args.duration, command=VelocityCommand.constant(args.speed, args.vy, args.yaw_rate),
                            physics=physics)
     live = not args.no_live

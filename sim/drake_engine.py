@@ -8,12 +8,10 @@ filters are declared pair by pair from MuJoCo's contype / conaffinity and parent
 (the parser does not implement them), and the sphere-foot contact gets a point-contact
 stiffness and dissipation chosen so that the robot stands as it does in MuJoCo.
 
-:class:`DrakeSimulation` offers what :func:`sim.harness.run_episode` uses of a simulation:
-``model`` (the compiled MuJoCo model: the layout of every array, the actuators' gains, bias
-and force range as ``sim.robot.set_leg_actuation`` and ``sim.physics.apply_variation`` set
-them), ``data`` (:class:`DrakeData`: ``time``, ``qpos`` / ``qvel`` in MuJoCo's layout, ``ctrl``,
-``xfrc_applied``, ``sensordata`` with the harness's sensors, ``qacc``), ``index``,
-``configure``, ``reset``, ``step`` and ``get_state`` / ``set_state``. Each step evaluates
+:class:`DrakeEngine` implements :class:`sim.engine.Engine`: its ``model`` is the compiled
+MuJoCo model (the layout of every array, the actuators' gains, bias and force range as
+``configure`` and ``apply_variation`` set them, read into the plant at ``reset``), its ``data``
+a :class:`DrakeData` (:class:`sim.engine.EngineData`, filled from Drake's state). Each step evaluates
 MuJoCo's actuator law ``tau = gain ctrl + b0 + b1 q + b2 qdot``, clamped at the force range
 (the leg PD law and the +-10.5 Nm clamp, the arms' servos), from the state at the start of
 the step, and holds it through the 1 kHz step, as MuJoCo's Euler integrator does.
@@ -31,12 +29,10 @@ from dataclasses import dataclass, fields
 import mujoco
 import numpy as np
 
-from sim.physics import SENSOR_FAULT_FIELDS, PhysicsVariation
+from sim.controller import Controller
+from sim.physics import SENSOR_FAULT_FIELDS, PhysicsVariation, apply_variation
 from sim.robot import FOOT_POINTS, MODEL_FILE, RobotIndex, load_model, reset_to_nominal, set_leg_actuation
 from sim.terrain import Terrain
-
-ENGINE_NAME = "drake"
-
 
 SUPPORTED_VARIATIONS = frozenset({
     "payload_kg", "com_shift_x_m", "motor_strength", "torque_limit_factor", "armature_kgm2", "action_latency_s",
@@ -89,7 +85,7 @@ def engine_identity(contact: DrakeContact | None = None) -> dict:
         drake_version = version("drake")
     except PackageNotFoundError:  # a pydrake built from source
         drake_version = "unknown"
-    return {"name": ENGINE_NAME, "version": drake_version, "contact": asdict(contact or DrakeContact())}
+    return {"name": DrakeEngine.name, "version": drake_version, "contact": asdict(contact or DrakeContact())}
 
 
 def check_supported(variation: PhysicsVariation) -> None:
@@ -134,7 +130,7 @@ def mujoco_collision_pairs(model: mujoco.MjModel) -> set[frozenset[str]]:
 
 
 class DrakeData:
-    """The part of ``mujoco.MjData`` the harness reads and writes, in MuJoCo's layout."""
+    """:class:`sim.engine.EngineData` of the Drake engine, in MuJoCo's layout."""
 
     def __init__(self, model: mujoco.MjModel):
         self.time = 0.0
@@ -163,10 +159,15 @@ class _Maps:
     dk_linvel = slice(3, 6)
 
 
-class DrakeSimulation:
-    """BRUCE in a Drake MultibodyPlant, stepped by the harness like the MuJoCo ``Simulation``."""
+class DrakeEngine:
+    """BRUCE in a Drake MultibodyPlant (:class:`sim.engine.Engine`)."""
 
-    engine = ENGINE_NAME
+    name = "drake"
+    extra_cpu_s_per_sim_s = 0.7
+    """Drake's point-contact step with the harness's Python around it: 0.44-0.7 ms per 1 ms step
+    more than MuJoCo, measured on this 2-core machine, 2026-12-17."""
+    check_variation = staticmethod(check_supported)
+    identity = staticmethod(engine_identity)
 
     def __init__(self, timestep_s: float = 0.001, terrain=None, contact: DrakeContact | None = None):
         self.terrain = terrain or Terrain()
@@ -335,11 +336,27 @@ class DrakeSimulation:
             act.SetRotorInertia(ctx, float(m.dof_armature[dof]))
 
     # ----- the harness's interface ---------------------------------------------------------------
-    def configure(self, controller) -> None:
+    def configure(self, controller: Controller) -> None:
         set_leg_actuation(self.model, controller.command_mode, controller.kp, controller.kd, self.index)
 
-    def check_variation(self, variation: PhysicsVariation) -> None:
+    def apply_variation(self, variation: PhysicsVariation) -> None:
+        """Onto ``model`` (:func:`sim.physics.apply_variation`), read into the plant at :meth:`reset`."""
         check_supported(variation)
+        apply_variation(self.model, variation, self.index)
+
+    @staticmethod
+    def check_installed() -> None:
+        try:
+            import pydrake  # noqa: F401
+        except ImportError:
+            raise ImportError("needs Drake's Python package: pip install -e \".[test,ray]\" installs it") from None
+
+    @staticmethod
+    def describe() -> str:
+        ident = engine_identity()
+        contact = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in ident["contact"].items())
+        return (f"Physics engine: Drake {ident['version']} (`sim/drake_engine.py`: the same MJCF, actuator law, "
+                f"sensors and metrics; point contact: {contact}).")
 
     def reset(self, rng: np.random.Generator | None = None, joint_noise_rad: float = 0.0) -> None:
         """The nominal pose at rest (as ``sim.robot.reset_to_nominal``), the model's parameters synced."""

@@ -1,4 +1,5 @@
-"""The shared MuJoCo harness: every controller runs through :func:`run_episode`.
+"""The shared harness: every controller runs through :func:`run_episode`, in a physics engine
+(:class:`sim.engine.Engine`, chosen by ``EpisodeConfig.engine``).
 
 Physics at 1 kHz (configurable); the leg PD law and the +-10.5 Nm clamp are evaluated by
 the model's actuators at every physics step (see ``sim.robot.set_leg_actuation``), so
@@ -20,17 +21,13 @@ import mujoco
 import numpy as np
 
 from sim.controller import Controller, Observation, Privileged
+from sim.engine import DEFAULT_ENGINE, Engine, EngineData, engine_class, make_engine
 from sim.files import atomic_path
-from sim.physics import PAPER_NOISE_1SIGMA, PhysicsVariation, SensorFaults, apply_variation
+from sim.physics import PAPER_NOISE_1SIGMA, PhysicsVariation, SensorFaults
 from sim.pushes import PushApplier, PushSpec, foot_in_contact
-from sim.robot import KD_LEG, KP_LEG, NOMINAL_LEG_Q, RobotIndex, load_model, reset_to_nominal, set_leg_actuation, stand_on
+from sim.robot import KD_LEG, KP_LEG, NOMINAL_LEG_Q, RobotIndex
 from sim.rotations import cos_tilt
 from sim.terrain import Terrain
-
-
-ENGINES = ("mujoco", "drake")
-"""Physics engines behind :func:`run_episode`: MuJoCo (:class:`Simulation`) and Drake
-(:class:`sim.drake_engine.DrakeSimulation`, the same robot, actuator law, sensors and state layout)."""
 
 
 @dataclass(frozen=True)
@@ -97,12 +94,11 @@ class EpisodeConfig:
     physics: PhysicsVariation = field(default_factory=PhysicsVariation)
     """Changed physics of the simulated robot and world (robustness tests); nominal by default.
     Its timestep_s, when set, must equal timestep_s."""
-    engine: str = "mujoco"
-    """Physics engine that simulates the episode: one of ENGINES (``mujoco``, ``drake``)."""
+    engine: str = DEFAULT_ENGINE
+    """Physics engine that simulates the episode: a name in :data:`sim.engine.ENGINES`."""
 
     def __post_init__(self):
-        if self.engine not in ENGINES:
-            raise ValueError(f"unknown engine {self.engine!r}; choose from {', '.join(ENGINES)}")
+        engine_class(self.engine)
         if not self.duration_s > 0:
             raise ValueError(f"duration_s must be positive, got {self.duration_s}")
         if not self.timestep_s > 0:
@@ -157,18 +153,15 @@ class EpisodeRecord:
         return self.qpos[:, self.leg_qpos_index]
 
 
-SNAPSHOT_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
-
-
 @dataclass
 class Snapshot:
     """Everything needed to continue an episode from the physics step ``step`` (just before
-    a push starts): the engine's full integration state (``sim.get_state()``; for MuJoCo
-    mjSTATE_INTEGRATION), a copy of the controller, and the harness's own state. A trial
-    started from it equals the same trial run from scratch."""
+    a push starts): the engine's state (:meth:`sim.engine.Engine.get_state`), a copy of the
+    controller, and the harness's own state. A trial started from it equals the same trial
+    run from scratch."""
 
     step: int
-    mj_state: np.ndarray
+    engine_state: np.ndarray
     controller: Controller
     last_cmd: np.ndarray
     pending: list
@@ -210,56 +203,6 @@ class EpisodeResult:
         return path
 
 
-class Simulation:
-    """A BRUCE model and data with its indices, for one actuation mode, on one terrain."""
-
-    def __init__(self, timestep_s: float = 0.001, terrain: Terrain | None = None):
-        self.terrain = terrain or Terrain()
-        self.model = load_model(timestep_s, terrain=self.terrain)
-        self.data = mujoco.MjData(self.model)
-        self.index = RobotIndex.of(self.model)
-
-    engine = "mujoco"
-
-    def check_variation(self, variation: PhysicsVariation) -> None:
-        """MuJoCo simulates every physics variation."""
-
-    def step(self) -> None:
-        mujoco.mj_step(self.model, self.data)
-
-    def get_state(self) -> np.ndarray:
-        state = np.empty(mujoco.mj_stateSize(self.model, SNAPSHOT_SPEC))
-        mujoco.mj_getState(self.model, self.data, state, SNAPSHOT_SPEC)
-        return state
-
-    def set_state(self, state: np.ndarray) -> None:
-        mujoco.mj_setState(self.model, self.data, state, SNAPSHOT_SPEC)  # no mj_forward: it would move the warm-start
-
-    def configure(self, controller: Controller) -> None:
-        set_leg_actuation(self.model, controller.command_mode, controller.kp, controller.kd, self.index)
-
-    def add_base_velocity(self, dv_world_mps: np.ndarray) -> None:
-        """Add (3,) to the base's linear velocity (world), as the engine's state."""
-        self.data.qvel[self.index.base_linvel] += dv_world_mps
-
-    def reset(self, rng: np.random.Generator | None = None, joint_noise_rad: float = 0.0) -> None:
-        """The nominal pose, with its feet put on the terrain (:func:`sim.robot.stand_on`)."""
-        reset_to_nominal(self.model, self.data, self.index)
-        if joint_noise_rad > 0 and rng is not None:
-            self.data.qpos[self.index.leg_qpos] += rng.uniform(-joint_noise_rad, joint_noise_rad, 10)
-            mujoco.mj_forward(self.model, self.data)
-        stand_on(self.model, self.data, self.index, self.terrain)
-
-
-def make_simulation(config: "EpisodeConfig") -> Simulation:
-    """The simulation of ``config.engine`` at the config's timestep and terrain."""
-    if config.engine == "drake":
-        from sim.drake_engine import DrakeSimulation
-
-        return DrakeSimulation(config.timestep_s, config.physics.terrain)
-    return Simulation(config.timestep_s, config.physics.terrain)
-
-
 def fall_flags(base_height_m, cos_tilt, floor_contacts, criteria: FallCriteria):
     """Vectorized fall test, shared with the training environment: (base too low, tilt too
     large, a non-foot link on the floor), each (...,) bool. ``floor_contacts`` (..., 9) are
@@ -270,7 +213,7 @@ def fall_flags(base_height_m, cos_tilt, floor_contacts, criteria: FallCriteria):
     return low, tilted, touching
 
 
-def detect_fall(data: mujoco.MjData, index: RobotIndex, criteria: FallCriteria, terrain: Terrain | None = None) -> str | None:
+def detect_fall(data: EngineData, index: RobotIndex, criteria: FallCriteria, terrain: Terrain | None = None) -> str | None:
     """Why the robot counts as fallen now, or None (the base height measured above the terrain)."""
     base = data.qpos[index.base_pos]
     ground = 0.0 if terrain is None or terrain.is_flat else float(terrain.height_m(base[0], base[1]))
@@ -282,7 +225,7 @@ def detect_fall(data: mujoco.MjData, index: RobotIndex, criteria: FallCriteria, 
     return None
 
 
-def _observe(sim: Simulation, rng, noise: SensorNoise | None, last_cmd, command,
+def _observe(sim: Engine, rng, noise: SensorNoise | None, last_cmd, command,
              faults: SensorFaults | None = None) -> Observation:
     """What the controller sees now: the sensors with their faults (``faults``), then their noise;
     ``privileged`` holds the truth."""
@@ -341,7 +284,7 @@ class EstimateErrors:
                 "estimate_contact_agreement": float(np.mean(self.contact_agree))}
 
 
-def hold_nominal(sim: Simulation, command_mode: str, steps: int) -> None:
+def hold_nominal(sim: Engine, command_mode: str, steps: int) -> None:
     """Step the physics ``steps`` times with the leg PD of the paper's gains at the nominal pose
     (the actuators in ``command_mode``: torque computed here, or the nominal targets)."""
     d, idx = sim.data, sim.index
@@ -353,18 +296,19 @@ def hold_nominal(sim: Simulation, command_mode: str, steps: int) -> None:
         sim.step()
 
 
-def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation | None = None, *,
+def run_episode(controller: Controller, config: EpisodeConfig, sim: Engine | None = None, *,
                 start: Snapshot | None = None, snapshot_on_push: bool = False,
-                on_step: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None) -> EpisodeResult:
+                on_step: Callable[[mujoco.MjModel, EngineData], None] | None = None) -> EpisodeResult:
     """Run one episode from the nominal standing pose and record every physics step.
 
     ``snapshot_on_push``: stop when the first push is about to start and return the
     :class:`Snapshot` in ``result.snapshot``. ``start``: continue from such a snapshot
     (``controller`` is then ignored; a copy of the snapshot's controller runs).
-    ``on_step(model, data)``: called after every physics step (e.g. to stream a live view)."""
-    sim = sim or make_simulation(config)
-    if sim.engine != config.engine:
-        raise ValueError(f"the simulation's engine {sim.engine} differs from the config's {config.engine}")
+    ``on_step(model, data)``: called after every physics step (e.g. to stream a live view).
+    ``sim``: the engine to run in (:func:`sim.engine.make_engine` of the config's by default)."""
+    sim = sim or make_engine(config.engine, config.timestep_s, config.physics.terrain)
+    if sim.name != config.engine:
+        raise ValueError(f"the simulation's engine {sim.name} differs from the config's {config.engine}")
     if abs(sim.model.opt.timestep - config.timestep_s) > 1e-15:
         raise ValueError("simulation timestep differs from config.timestep_s")
     if sim.terrain != config.physics.terrain:
@@ -375,8 +319,7 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
     sim.configure(controller)
     physics = config.physics
     if not physics.is_nominal:
-        sim.check_variation(physics)
-        apply_variation(sim.model, physics, sim.index)
+        sim.apply_variation(physics)
     sim.reset(rng, config.init_joint_noise_rad)
     m, d, idx = sim.model, sim.data, sim.index
     dt = config.timestep_s
@@ -411,7 +354,7 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
     if start is None:
         controller.reset(_observe(sim, rng, noise, last_cmd, command, faults))
     else:
-        sim.set_state(start.mj_state)
+        sim.set_state(start.engine_state)
         first, last_cmd, command = start.step, start.last_cmd.copy(), start.command.copy()
         pending = deque(start.pending)
         rng.bit_generator.state = start.rng_state
@@ -420,7 +363,7 @@ def run_episode(controller: Controller, config: EpisodeConfig, sim: Simulation |
     estimate_errors = EstimateErrors()
 
     def take_snapshot():
-        snapshot.append(Snapshot(step=i, mj_state=sim.get_state(), controller=copy.deepcopy(controller), last_cmd=last_cmd.copy(),
+        snapshot.append(Snapshot(step=i, engine_state=sim.get_state(), controller=copy.deepcopy(controller), last_cmd=last_cmd.copy(),
                                  pending=list(pending), rng_state=copy.deepcopy(rng.bit_generator.state),
                                  command=command.copy()))
 

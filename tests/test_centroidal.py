@@ -8,7 +8,8 @@ from scipy.spatial import Delaunay
 
 from controllers.mpc.centroidal import CentroidalMpcController, rollout_residuals
 from controllers.mpc.controller import MpcConfig
-from sim.harness import EpisodeConfig, Simulation, VelocityCommand, run_episode
+from sim.harness import EpisodeConfig, VelocityCommand, run_episode
+from sim.mujoco_engine import MujocoEngine
 from sim.metrics import metrics_of
 from sim.robot import FOOT_POINTS
 
@@ -64,7 +65,7 @@ def test_with_zero_command_the_com_stays_over_the_support(stepping):
     result = run_episode(controller, EpisodeConfig(duration_s=4.0 if stepping else 2.0, command=VelocityCommand.constant(0.0)))
     assert not result.fell and not result.failed
     assert np.abs(result.record.base_pos[-1, :2] - result.record.base_pos[0, :2]).max() < 0.1
-    sim = Simulation()
+    sim = MujocoEngine()
     model, data = sim.model, sim.data
     foot_sites = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in FOOT_POINTS]
     for i in range(0, len(result.record.t), 100):

@@ -9,8 +9,9 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.basic import StandController
-from sim.drake_engine import DrakeSimulation, check_supported, mujoco_collision_pairs
-from sim.harness import EpisodeConfig, Simulation, run_episode
+from sim.drake_engine import DrakeEngine, check_supported, mujoco_collision_pairs
+from sim.harness import EpisodeConfig, run_episode
+from sim.mujoco_engine import MujocoEngine
 from sim.physics import PhysicsVariation
 from sim.pinocchio_model import build_pinocchio, q_from_mujoco
 from sim.pushes import PushSpec
@@ -19,7 +20,7 @@ from sim.robot import KD_LEG, KP_LEG, TORQUE_LIMIT_NM, nominal_qpos, set_leg_act
 
 @pytest.fixture(scope="module")
 def drake():
-    return DrakeSimulation()
+    return DrakeEngine()
 
 
 def random_state(model, rng, height_m=None):
@@ -87,9 +88,9 @@ def test_joint_torque_in_is_joint_torque_applied():
     """In the air (no contact), one 1 ms step of Drake from a random state with the PD law
     saturating some joints gives MuJoCo's velocities (MuJoCo's joint friction loss, which Drake
     lacks, set to zero), and the recorded torque is the clamped PD law of the state."""
-    drake = DrakeSimulation()
+    drake = DrakeEngine()
     rng = np.random.default_rng(1)
-    mj = Simulation()
+    mj = MujocoEngine()
     for sim in (drake, mj):
         set_leg_actuation(sim.model, "position", index=sim.index)
     mj.model.dof_frictionloss[:] = 0.0
@@ -175,7 +176,7 @@ def test_unsupported_physics_is_refused_in_one_line():
 def test_payload_reaches_drake():
     result = run_episode(StandController(), EpisodeConfig(duration_s=0.3, engine="drake", physics=PhysicsVariation(payload_kg=0.5)))
     touch = result.record.foot_touch_n[-100:].sum(axis=1).mean()
-    assert abs(result.total_mass_kg - (Simulation().model.body_subtreemass[0] + 0.5)) < 1e-9
+    assert abs(result.total_mass_kg - (MujocoEngine().model.body_subtreemass[0] + 0.5)) < 1e-9
     assert touch > 0.9 * result.total_mass_kg * 9.81
 
 
@@ -186,7 +187,7 @@ def test_friction_variation_reaches_drake():
     end = {}
     for mu in (1.0, 0.05):
         physics = PhysicsVariation(friction=mu) if mu != 1.0 else PhysicsVariation()
-        sim = DrakeSimulation()
+        sim = DrakeEngine()
         result = run_episode(StandController(), EpisodeConfig(duration_s=0.5, engine="drake", pushes=push, physics=physics), sim)
         inspector = sim.scene_graph.get_query_output_port().Eval(sim.scene_graph.GetMyContextFromRoot(sim.context)).inspector()
         for gid in sim._geom.values():

@@ -5,7 +5,8 @@ import pytest
 
 from controllers.basic import StandController
 from controllers.registry import available, make
-from sim.harness import EpisodeConfig, Simulation, VelocityCommand, run_episode
+from sim.harness import EpisodeConfig, VelocityCommand, run_episode
+from sim.mujoco_engine import MujocoEngine
 from sim.pushes import PushSpec
 from sim.robot import NOMINAL_BASE_HEIGHT_M, NOMINAL_LEG_Q
 
@@ -101,7 +102,7 @@ def test_bad_config_values():
 def test_every_registered_controller_runs_through_the_harness():
     from controllers.eco_policy.policy import CheckpointError
 
-    sim = Simulation()
+    sim = MujocoEngine()
     ran = []
     for name in available():
         try:
@@ -119,7 +120,7 @@ def test_a_link_on_the_floor_counts_as_fall():
 
     from sim.harness import FallCriteria, detect_fall
 
-    sim = Simulation()
+    sim = MujocoEngine()
     sim.reset()
     d = sim.data
     d.qpos[2] = 0.15  # kneeling: shanks on the floor, base above the (lowered) height limit

@@ -11,7 +11,8 @@ from controllers.mpc.centroidal import CentroidalMpcController
 from controllers.mpc.controller import MpcConfig, MpcController
 from controllers.mpc.latency import CommandHistory, contact_rows, mujoco_from_pinocchio, predict_state
 from controllers.wbc.balance import arm_servo_torque
-from sim.harness import EpisodeConfig, Simulation, VelocityCommand, run_episode
+from sim.harness import EpisodeConfig, VelocityCommand, run_episode
+from sim.mujoco_engine import MujocoEngine
 from sim.physics import PhysicsVariation
 from sim.pinocchio_model import q_from_mujoco, v_from_mujoco
 from sim.robot import NOMINAL_LEG_Q
@@ -45,7 +46,7 @@ def test_prediction_matches_mujoco_over_20_ms_of_known_torques():
     """From a standing state, 20 ms of recorded torques: Pinocchio's rigid-contact prediction
     against MuJoCo's own steps of the same torques (soft contacts, the real thing)."""
     controller = MpcController()
-    sim = Simulation()
+    sim = MujocoEngine()
     sim.configure(controller)
     sim.reset()
     m, d, idx = sim.model, sim.data, sim.index

@@ -12,7 +12,8 @@ from controllers.eco_policy.training.env import BruceVecEnv
 from controllers.eco_policy.training.randomization import ObsNoise, Perturbations, Randomization
 from controllers.eco_policy.policy import PolicyController, checkpoints_for, load_checkpoint
 from controllers.eco_policy.training.config import config_from_dict
-from sim.harness import EpisodeConfig, Simulation, VelocityCommand, run_episode
+from sim.harness import EpisodeConfig, VelocityCommand, run_episode
+from sim.mujoco_engine import MujocoEngine
 
 CHECKPOINT = checkpoints_for("ppo")[0]  # the committed PPO policy
 SPEED = 0.15
@@ -56,7 +57,7 @@ def env_rollout(seconds: float, restart_at_s: float):
 def harness_rollout(seconds: float):
     ctrl = Recording("policy", checkpoint=CHECKPOINT)
     ctrl.seen_frames, ctrl.seen_histories, ctrl.seen_actions = [], [], []
-    result = run_episode(ctrl, EpisodeConfig(duration_s=seconds, command=VelocityCommand.constant(SPEED)), Simulation())
+    result = run_episode(ctrl, EpisodeConfig(duration_s=seconds, command=VelocityCommand.constant(SPEED)), MujocoEngine())
     assert not result.fell
     return np.array(ctrl.seen_frames), np.array(ctrl.seen_histories), np.array(ctrl.seen_actions)
 

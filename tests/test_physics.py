@@ -9,19 +9,20 @@ import pytest
 from controllers.basic import StandController
 from evaluation.robustness import main as robustness_main
 from evaluation.trials import TrialSpec, run_trial
-from sim.harness import EpisodeConfig, Simulation, run_episode
+from sim.harness import EpisodeConfig, run_episode
+from sim.mujoco_engine import MujocoEngine
 from sim.physics import PhysicsVariation, apply_variation, parse_variation
 
 
-def varied(variation: PhysicsVariation) -> Simulation:
-    sim = Simulation(variation.timestep_s or 0.001)
+def varied(variation: PhysicsVariation) -> MujocoEngine:
+    sim = MujocoEngine(variation.timestep_s or 0.001)
     sim.configure(StandController())
     apply_variation(sim.model, variation, sim.index)
     sim.reset()
     return sim
 
 
-def settle(sim: Simulation, steps: int = 300) -> None:
+def settle(sim: MujocoEngine, steps: int = 300) -> None:
     sim.data.ctrl[sim.index.leg_act] = sim.data.qpos[sim.index.leg_qpos]
     for _ in range(steps):
         mujoco.mj_step(sim.model, sim.data)

@@ -6,7 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.harness import EpisodeConfig, FallCriteria, Simulation, VelocityCommand, detect_fall, run_episode
+from sim.harness import EpisodeConfig, FallCriteria, VelocityCommand, detect_fall, run_episode
+from sim.mujoco_engine import MujocoEngine
 from sim.metrics import episode_metrics
 from sim.physics import PhysicsVariation, parse_variation
 from sim.robot import load_model, RobotIndex
@@ -54,11 +55,11 @@ def test_flat_terrain_leaves_the_model_unchanged():
 
 def test_start_pose_stands_on_the_terrain():
     """Each foot's toe and heel start on the ground: none in the air, none in the ground."""
-    level = Simulation()
+    level = MujocoEngine()
     level.reset()
     on_level_floor = level.data.site_xpos[level.index.foot_sites, 2]
     for terrain in (Terrain(slope_deg=5.0), Terrain(side_slope_deg=-5.0), Terrain(roughness_m=0.02)):
-        sim = Simulation(terrain=terrain)
+        sim = MujocoEngine(terrain=terrain)
         sim.reset()
         feet = sim.data.site_xpos[sim.index.foot_sites]
         ground = terrain.height_m(feet[:, 0], feet[:, 1])
@@ -67,7 +68,7 @@ def test_start_pose_stands_on_the_terrain():
 
 def test_fall_height_is_measured_above_the_terrain():
     terrain = Terrain(slope_deg=-10.0)
-    sim = Simulation(terrain=terrain)
+    sim = MujocoEngine(terrain=terrain)
     sim.reset()
     idx = sim.index
     sim.data.qpos[idx.base_pos] = (3.0, 0.0, terrain.height_m(3.0, 0.0) + 0.45)  # standing height, 0.5 m below z = 0
@@ -111,7 +112,7 @@ def test_episode_on_terrain_and_a_mismatched_simulation():
     result = run_episode(StandController(), cfg)
     assert not result.fell and result.error is None
     with pytest.raises(ValueError, match="terrain"):
-        run_episode(StandController(), cfg, Simulation())
+        run_episode(StandController(), cfg, MujocoEngine())
 
 
 def test_training_env_floor_plane_per_robot():
@@ -140,11 +141,11 @@ def test_viewer_draws_the_terrain():
     from sim.view import _geom_object
 
     terrain = Terrain(roughness_m=0.02, step_m=0.03)
-    sim = Simulation(terrain=terrain)
+    sim = MujocoEngine(terrain=terrain)
     (mesh, local, _), = _geom_object(sim.model, sim.index.floor_geom)
     world = mesh.vertices @ local[:3, :3].T + local[:3, 3]
     away_from_step = np.abs(world[:, 0] - terrain.step_distance_m) > 0.05
     expected = terrain.height_m(world[:, 0], world[:, 1])
     np.testing.assert_allclose(world[away_from_step, 2], expected[away_from_step], atol=1e-6)
-    (box, floor, _), = _geom_object(Simulation(terrain=Terrain(slope_deg=5.0)).model, sim.index.floor_geom)
+    (box, floor, _), = _geom_object(MujocoEngine(terrain=Terrain(slope_deg=5.0)).model, sim.index.floor_geom)
     assert floor[:3, 2] @ np.array([np.sin(np.radians(-5.0)), 0.0, np.cos(np.radians(5.0))]) == pytest.approx(1.0)
