@@ -1,5 +1,6 @@
 """The one-command recipe: every phase in one run, each entered by its gate, recorded, resumable."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -106,6 +107,10 @@ def test_the_threshold_steps_down_only_while_the_energy_follows_it():
     assert held.next_limit_w(101, 20.0, [(22.1, steady)]) == 20.0  # lagging: held
     assert held.next_limit_w(101, 20.0, [(15.0, 4 * steady)]) == 20.0  # a fall every 10 s: held
     assert held.next_limit_w(300, 4.5, [(3.0, 0.0)]) == 4.0  # never past the end
+    released = dataclasses.replace(held, energy_limit_release_on_falls=True)
+    assert released.next_limit_w(101, 5.0, [(6.0, 4 * steady)]) == 6.0  # falling: up to the energy
+    assert released.next_limit_w(101, 5.0, [(40.0, 4 * steady)]) == 20.0  # never above the schedule's start
+    assert released.next_limit_w(101, 5.0, [(5.2, steady)]) == 4.0  # steady: the hold rule's step
     rising = TrainConfig(energy_limit_schedule=(4.0, 20.0, 0, 16), energy_limit_hold_tolerance=0.1)
     assert rising.next_limit_w(1, 4.0, [(3.0, 0.0)]) == 5.0 and rising.next_limit_w(1, 19.5, [(3.0, 0.0)]) == 20.0
     with pytest.raises(ValueError, match="energy_limit_hold_tolerance"):

@@ -149,6 +149,11 @@ class TrainConfig:
     last 10 iterations is within this fraction above the threshold and the robots fall less than
     once per pipeline.min_time_between_falls_s; it never moves faster than the schedule (inf: the
     plain linear schedule). The pipeline's energy phase sets it to pipeline.energy_tolerance."""
+    energy_limit_release_on_falls: bool = False
+    """With the hold rule: while the fall gate fails, the threshold rises to the recent training energy
+    (at most to the schedule's start) instead of only holding, so the violation and the multiplier
+    relax. Candidate, not yet A/B-tested: held at 10.25 W (seed 0) and at the final 3.75 W (seed 1)
+    while the robots fell, lambda_E climbed to its cap and the gaits collapsed (training_runs/README.md)."""
     recipe: str = "single"
     """"pipeline": the phases walk -> track -> energy -> robust in one run, each entered by its
     gate (pipeline.py); "single": one phase, as configured."""
@@ -176,9 +181,11 @@ class TrainConfig:
         energy_w = float(np.mean([e for e, _ in recent]))
         steady = time_between_falls_s([f for _, f in recent], self.env.policy_dt_s) \
             >= self.pipeline.min_time_between_falls_s
+        start_w, end_w, first, last = self.energy_limit_schedule
+        if not steady and self.energy_limit_release_on_falls:
+            return min(max(limit_w, energy_w), max(start_w, end_w))
         if not steady or energy_w > (1.0 + self.energy_limit_hold_tolerance) * limit_w:
             return limit_w
-        start_w, end_w, first, last = self.energy_limit_schedule
         step_w = abs(end_w - start_w) / max(last - first, 1)
         return max(end_w, limit_w - step_w) if end_w <= start_w else min(end_w, limit_w + step_w)
 
