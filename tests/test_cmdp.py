@@ -132,6 +132,21 @@ def test_pid_multiplier_answers_the_size_of_a_violation_and_does_not_bank_slack(
     assert float(lam[0]) == pytest.approx(0.3)  # lambda_max caps it
 
 
+def test_pid_integral_stops_at_the_cap_so_the_multiplier_falls_once_the_cost_does():
+    from controllers.eco_policy.training.algorithms import PidState, pid_multipliers
+
+    limits = torch.tensor([2.0, 0.05], dtype=torch.float64)
+    state, gains = PidState.fresh(), (1.0, 0.05, 0.0)
+    for _ in range(200):  # a long violation of 50 %: lambda at its cap of 1
+        lam, state = pid_multipliers(torch.tensor([3.0, 0.05], dtype=torch.float64), limits, state, gains, 0.0, 1.0)
+    assert float(lam[0]) == 1.0 and float(state.integral[0]) == pytest.approx(1.0 / 0.05)
+    lam, state = pid_multipliers(torch.tensor([1.8, 0.05], dtype=torch.float64), limits, state, gains, 0.0, 1.0)
+    assert float(lam[0]) < 1.0  # 10 % below the limit: it falls at once, not after 100 iterations of unwinding
+    for _ in range(200):  # without a cap the integral is not bounded
+        _, state = pid_multipliers(torch.tensor([3.0, 0.05], dtype=torch.float64), limits, state, gains, 0.0, float("inf"))
+    assert float(state.integral[0]) > 100
+
+
 def test_switching_to_the_pid_rule_at_resume_keeps_the_multiplier():
     from controllers.eco_policy.training.algorithms import PidState
 

@@ -2,6 +2,7 @@
 acts as its start did, and the checkpoint runs in the harness and exports with it."""
 
 import onnxruntime
+import pytest
 import torch
 
 from controllers.eco_policy import spec
@@ -117,6 +118,28 @@ def test_an_estimated_imu_bias_is_removed_from_every_frame_the_actor_reads():
     other = torch.ones(OBS, dtype=torch.bool)
     other[policy.attitude_columns] = False
     assert torch.equal(corrected[:, other], x[:, other])
+
+
+def test_the_correction_removes_no_more_than_the_bound_and_training_sets_the_bias_range(tmp_path):
+    torch.manual_seed(0)
+    policy = ActorCritic(OBS, CRITIC_OBS, spec.ACTIONS, (16,), (16,), estimator_hidden=(16,), estimate_imu_bias=True)
+    policy.obs_norm.update(torch.randn(256, OBS) * 0.2)
+    x = policy.obs_norm(torch.randn(4, OBS) * 0.2)
+    std = torch.sqrt(policy.obs_norm.var + policy.obs_norm.eps)
+    first_roll_pitch = slice(spec.SLICE_ROLL_PITCH.start, spec.SLICE_ROLL_PITCH.stop)
+    with torch.no_grad():
+        policy.estimator[-1].bias[3:] = torch.tensor([0.02, -0.08])
+        policy.imu_error_bound_rad.fill_(0.05)
+        removed = ((x - policy.actor_input(x)[:, :OBS]) * std)[:, first_roll_pitch]
+        assert torch.allclose(removed, torch.tensor([0.02, -0.05]).expand(4, 2), atol=1e-6)
+        policy.imu_error_bound_rad.fill_(0.0)
+        assert torch.equal(policy.actor_input(x)[:, :OBS], x)
+    out = tmp_path / "run"  # the paper's bias range at r = 0.3: the bound is 0.3 x 0.1 rad, and the checkpoint keeps it
+    assert train_main(["--algo", "eco", "--iterations", "1", "--no-curriculum", "--algo.velocity-estimator", "true",
+                       "--algo.estimate-imu-bias", "true", "--robust", "--robust-start", "0.3", "--robust-step", "0",
+                       "--out", str(out), *SMALL]) == 0
+    trained, cfg = load_checkpoint(out / "checkpoint.pt")
+    assert float(trained.imu_error_bound_rad) == pytest.approx(0.3 * cfg["env"]["noise"]["euler_bias_rad"])
 
 
 def test_the_estimator_targets_are_the_true_velocity_and_the_attitude_error():

@@ -81,6 +81,12 @@ class ActorCritic(nn.Module):
             self.register_buffer("attitude_spread", spread, persistent=False)
             """(roll, pitch) error -> every frame's attitude columns: a product, which ONNX exports
             (an index_add with a batch did not run in onnxruntime)."""
+            self.register_buffer("imu_error_bound_rad", torch.tensor(math.inf))
+            """The largest IMU error the correction removes (rad): the training sets it to the bias range
+            it draws, and a checkpoint keeps the last. Without it, the estimate's first update on a nonzero
+            error (an Adam step on weights whose gradient had been zero through the nominal phases) reached
+            0.03-0.08 rad against a true 0.002 rad, and the gait collapsed within 4 iterations (seeds 0
+            and 1 at the robust phase's start, docs/training.md)."""
         self.actor = mlp(num_obs + (spec.ESTIMATE_SIZE if estimator_hidden else 0), tuple(actor_hidden), num_actions)
         self.critic = mlp(num_critic_obs, tuple(critic_hidden), 1)
         self.cost_critics = nn.ModuleList(mlp(num_critic_obs, tuple(critic_hidden), 1) for _ in range(num_cost_critics))
@@ -97,7 +103,9 @@ class ActorCritic(nn.Module):
             return normalized_obs
         estimate = self.estimator(normalized_obs).detach()
         if self.estimate_imu_bias:
-            correction = estimate[..., spec.ESTIMATE_SIZE:] @ self.attitude_spread
+            error = estimate[..., spec.ESTIMATE_SIZE:]
+            correction = torch.maximum(torch.minimum(error, self.imu_error_bound_rad), -self.imu_error_bound_rad) \
+                @ self.attitude_spread
             normalized_obs = (normalized_obs - correction / torch.sqrt(self.obs_norm.var + self.obs_norm.eps)).clamp(
                 -self.obs_norm.clip, self.obs_norm.clip)
         return torch.cat([normalized_obs, estimate[..., :spec.ESTIMATE_SIZE]], dim=-1)

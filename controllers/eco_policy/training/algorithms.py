@@ -13,6 +13,7 @@ the same constraint. The mirror constraint is on the batch mean of
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -218,10 +219,13 @@ def pid_multipliers(costs: torch.Tensor, limits: torch.Tensor, state: PidState, 
     e = (cost - limit) / limit of each constraint: the integral (kept >= 0, so that a long slack
     spell does not bank negative credit) carries lambda while the constraint binds, the
     proportional term answers a violation at once, the derivative one a rising cost, before
-    the integral winds up. Returns (lambdas clipped to [0, lambda_max], the new state)."""
+    the integral winds up. The integral stops at lambda_max / ki (anti-windup): unbounded, seed 0's
+    reached 55 (2.8 x the cap) and held lambda at its cap for 250 iterations, also while the energy
+    was 7-16 % below the threshold and the robots fell every 2-5 s (docs/training.md). Returns (lambdas
+    clipped to [0, lambda_max], the new state)."""
     kp, ki, kd = gains
     relative = costs / limits
-    integral = torch.clamp(state.integral + (relative - 1.0), min=0.0)
+    integral = torch.clamp(state.integral + (relative - 1.0), min=0.0, max=lambda_max / ki if ki > 0 else math.inf)
     smoothed = relative if state.smoothed is None else ema * state.smoothed + (1.0 - ema) * relative
     rise = torch.zeros_like(relative) if state.smoothed is None else torch.clamp(smoothed - state.smoothed, min=0.0)
     lam = torch.clamp(kp * (smoothed - 1.0) + ki * integral + kd * rise, min=0.0, max=lambda_max)

@@ -78,11 +78,14 @@ class Pipeline:
     energy_tolerance: float = 0.1
     """energy ends once the ramp is over and the training energy of the last 10 iterations is within
     this fraction above the final threshold ..."""
-    energy_max_iterations: int = 600
+    energy_max_iterations: int = 1000
     """... or at this many iterations. The threshold steps down only while the energy follows it
     (``TrainConfig.energy_limit_hold_tolerance`` = energy_tolerance): seed 0 of the fixed 200-iteration
     ramp (30.9 -> 3.75 W) lagged at 1.3-2.5 x its threshold, lambda_E reached its cap and the
-    episodes fell from 24 s to 2 s (docs/training.md)."""
+    episodes fell from 24 s to 2 s (docs/training.md). Under the hold rule seed 0 met the earlier
+    limit of 600 at a threshold of 6.05 W, still descending; the robust phase from there ran away
+    (1.7-2.2 x the command, 2-3 s episodes by +30), the energy phase continued from the same state
+    went on down with 16-24 s episodes."""
     ppo_energy_coef: float = 0.1
     """PPO's energy penalty in the energy phase (reward -coef * W)."""
 
@@ -102,8 +105,10 @@ class Pipeline:
 class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     algo: AlgoConfig = field(default_factory=AlgoConfig)
-    iterations: int = 1500
-    """Total training iterations (also when resuming)."""
+    iterations: int = 2000
+    """Total training iterations (also when resuming). 2000 since 2026-12-22 (was 1500): a slow seed's
+    energy phase may take up to ``Pipeline.energy_max_iterations`` (1000, seed 0 needed more than 600),
+    and the robust phase needed ~400 iterations to ramp r to 0.5 (seed 1)."""
     steps_per_env: int = 24
     """Policy steps per environment per iteration (batch = num_envs x this)."""
     seed: int = 0

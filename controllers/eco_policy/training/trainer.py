@@ -236,6 +236,8 @@ class Trainer:
         self.trained_scales = self.env.assist_scale, self.env.reference_scale = self.scales()
         self.env.robust_scale = 1.0 if self.robust_scale is None else self.robust_scale
         self.env.perturbation_scale = C.perturbation_scale(self.env.robust_scale, self.cfg.robust_ramp)
+        if hasattr(self.policy, "imu_error_bound_rad"):
+            self.policy.imu_error_bound_rad.fill_(self.env.robust_scale * self.cfg.env.noise.euler_bias_rad)
         weight = self.weight
         batch, stats, terms, gate = self.collect()
         collect_s, collect_cpu_s = time.perf_counter() - start, time.process_time() - cpu_start
@@ -296,7 +298,7 @@ class Trainer:
 
     def save(self) -> None:
         cfg_dict = config_to_dict(self.cfg)
-        actor_only = {k: v for k, v in self.policy.state_dict().items() if k.startswith(("actor.", "log_std", "obs_norm.", "estimator."))}
+        actor_only = {k: v for k, v in self.policy.state_dict().items() if k.startswith(("actor.", "log_std", "obs_norm.", "estimator.", "imu_error_bound"))}
         assist, reference = self.trained_scales
         save_atomic({"format": "bruce-eco-policy-v1", "config": cfg_dict, "policy": actor_only,
                       "assist_scale": assist, "reference_scale": reference,
@@ -324,6 +326,8 @@ class Trainer:
         if not path.exists():
             raise FileNotFoundError(f"{path} not found: nothing to resume (train without --resume first)")
         state = torch.load(path, weights_only=False)
+        if hasattr(self.policy, "imu_error_bound_rad"):  # resume files from before the bound: set at the next step
+            state["policy"].setdefault("imu_error_bound_rad", self.policy.imu_error_bound_rad.clone())
         self.policy.load_state_dict(state["policy"])
         self.learner.load_state_dict(state["learner"])
         self.iteration, self.env_steps, self.wall_s = state["iteration"], state["env_steps"], state["wall_s"]
