@@ -84,8 +84,9 @@ class Pipeline:
     ramp (30.9 -> 3.75 W) lagged at 1.3-2.5 x its threshold, lambda_E reached its cap and the
     episodes fell from 24 s to 2 s (docs/training.md). Under the hold rule seed 0 met the earlier
     limit of 600 at a threshold of 6.05 W, still descending; the robust phase from there ran away
-    (1.7-2.2 x the command, 2-3 s episodes by +30), the energy phase continued from the same state
-    went on down with 16-24 s episodes."""
+    (1.7-2.2 x the command, 2-3 s episodes by +30); the energy phase continued from the same state
+    went on down (4.43 W by 1150) and, once the PID integral was bounded (``pid_multipliers``), passed
+    the gate at iteration 1270 (883 energy iterations)."""
     ppo_energy_coef: float = 0.1
     """PPO's energy penalty in the energy phase (reward -coef * W)."""
 
@@ -157,8 +158,9 @@ class TrainConfig:
     energy_limit_release_on_falls: bool = False
     """With the hold rule: while the fall gate fails, the threshold rises to the recent training energy
     (at most to the schedule's start) instead of only holding, so the violation and the multiplier
-    relax. Candidate, not yet A/B-tested: held at 10.25 W (seed 0) and at the final 3.75 W (seed 1)
-    while the robots fell, lambda_E climbed to its cap and the gaits collapsed (training_runs/README.md)."""
+    relax. Candidate, not A/B-tested on its own: its one probe (training_runs/probes/release-s1) ran
+    before the IMU-error bound, whose absence caused that collapse; the PID anti-windup now relaxes
+    lambda once the energy falls below the threshold."""
     recipe: str = "single"
     """"pipeline": the phases walk -> track -> energy -> robust in one run, each entered by its
     gate (pipeline.py); "single": one phase, as configured."""
