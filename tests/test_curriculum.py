@@ -212,3 +212,19 @@ def test_robustness_ramp_stops_at_its_ceiling_and_pushes_reach_full_size_there()
     assert C.perturbation_scale(0.25, cfg) == pytest.approx(0.5)
     assert C.perturbation_scale(0.5, cfg) == 1.0
     assert C.perturbation_scale(0.3, C.RobustRamp()) == pytest.approx(0.3)  # max_scale 1: pushes follow r
+
+
+def test_past_the_ceiling_of_r_only_the_pushes_and_impulses_go_on_growing_and_back_off_first():
+    cfg = C.RobustRamp(step=0.1, max_scale=0.5, perturbation_max_scale=2.0, min_time_between_falls_s=10.0,
+                       min_speed_ratio=0.7, backoff_below_s=5.0)
+    good, falling = C.GateStats(245.76, 0, 1e3, 0.5, 0.9), C.GateStats(245.76, 100, 1e3, 0.5, 0.9)
+    level, levels = 0.3, []
+    for _ in range(10):
+        level = C.next_robust_scale(level, good, cfg)
+        levels.append(level)
+    assert levels[-1] == pytest.approx(1.0)  # r 0.5 with the perturbations at 2 x
+    assert [C.robust_scale(v, cfg) for v in levels] == pytest.approx([0.4] + [0.5] * 9)
+    assert [C.perturbation_scale(v, cfg) for v in levels[:4]] == pytest.approx([0.8, 1.0, 1.2, 1.4])
+    assert C.perturbation_scale(levels[-1], cfg) == pytest.approx(2.0)
+    level = C.next_robust_scale(0.7, falling, cfg)  # falls: the extra push size goes before r does
+    assert (C.robust_scale(level, cfg), C.perturbation_scale(level, cfg)) == pytest.approx((0.5, 1.2))

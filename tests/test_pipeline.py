@@ -17,7 +17,8 @@ TINY = ["--num-envs", "16", "--steps-per-env", "8", "--actor-hidden", "32", "32"
         "--pipeline.walk-hold-iterations", "1", "--pipeline.min-time-between-falls-s", "0",
         "--pipeline.track-min-iterations", "1", "--pipeline.track-max-iterations", "2", "--pipeline.walker-num-envs", "8",
         "--pipeline.walker-steps-per-env", "10", "--pipeline.robust-step", "0.5", "--pipeline.energy-ramp-iterations", "4",
-        "--pipeline.energy-max-iterations", "5", "--pipeline.energy-tolerance", "1e9"]
+        "--pipeline.energy-max-iterations", "5", "--pipeline.energy-tolerance", "1e9",
+        "--pipeline.settle-iterations", "3"]
 
 
 def phases(run):
@@ -30,7 +31,8 @@ def test_the_default_recipe_runs_every_phase_records_them_and_resumes_across_the
     assert [p for p, _ in phases(full)] == list(PHASES)
     cfg = json.loads((full / "config.json").read_text())
     assert cfg["recipe"] == "pipeline" and cfg["algo"]["multiplier_rule"] == "pid"
-    start_w, end_w, first, last = cfg["energy_limit_schedule"]
+    robust_cfg = json.loads((full / "snapshots" / f"robust-it{dict(phases(full))['robust']:05d}" / "config.json").read_text())
+    start_w, end_w, first, last = robust_cfg["energy_limit_schedule"]
     assert end_w == pytest.approx(Pipeline.energy_threshold_j / 24.0) and start_w >= end_w and last - first == 4
     assert cfg["algo"]["lambda_max"] == Pipeline.lambda_max
     slope = Pipeline.terrain_slope_deg / Pipeline.robust_max_scale  # +-terrain_slope_deg once r reaches its ceiling
@@ -42,7 +44,17 @@ def test_the_default_recipe_runs_every_phase_records_them_and_resumes_across_the
     assert all(v != v for v in r[:robust_start])  # nominal physics until the robust phase
     assert r[robust_start:] == [0.0] + [0.5] * (15 - robust_start)  # ramped to its ceiling, then held
     # the energy constraint stays in force while the robustness ramps up
-    assert [float(x["energy_limit_w"]) for x in a][robust_start:] == pytest.approx([end_w] * (16 - robust_start))
+    settle_start = dict(phases(full))["settle"]
+    assert settle_start == 16 - 3  # the run's last settle_iterations
+    limits = [float(x["energy_limit_w"]) for x in a]
+    assert limits[robust_start:settle_start] == pytest.approx([end_w] * (settle_start - robust_start))
+    # settle: the action std bounded, the threshold stepping on down by the hold rule, the robustness as it was
+    assert cfg["algo"]["max_std"] == Pipeline.settle_max_std
+    assert all(float(x["action_std"]) <= Pipeline.settle_max_std + 1e-6 for x in a[settle_start:])
+    settle_w = Pipeline.settle_energy_threshold_j / 24.0
+    assert end_w > limits[-1] >= settle_w - 1e-9
+    assert all(b <= a + 1e-9 for a, b in zip(limits[settle_start:], limits[settle_start + 1:]))
+    assert cfg["energy_limit_schedule"][:2] == pytest.approx([end_w, settle_w])
     # stopped in the middle of a phase, resumed in a later call: the same run
     assert train_main(["--algo", "eco", "--iterations", "6", "--out", str(part), *TINY]) == 0
     assert train_main(["--resume", str(part), "--iterations", "16", "--no-progress"]) == 0

@@ -90,3 +90,17 @@ def test_multipliers_stay_within_their_upper_bound():
     for _ in range(50):  # satisfied: the energy multiplier comes back down to 0
         learner.update_multipliers(energy_cost_w=0.0, mirror_cost=1.0)
     assert learner.lambdas.detach().tolist() == [0.0, 1.0]
+
+
+def test_the_std_bound_clips_only_the_stds_above_it():
+    policy, _ = policy_and_batch()
+    with torch.no_grad():
+        policy.log_std.copy_(torch.linspace(-3.0, 0.0, policy.log_std.numel()))
+    before = policy.log_std.detach().clone()
+    ConstrainedPPO(policy, AlgoConfig(algo="eco")).bound_std()  # 0: no bound
+    assert torch.equal(policy.log_std, before)
+    ConstrainedPPO(policy, AlgoConfig(algo="eco", max_std=0.1)).bound_std()
+    std = policy.log_std.detach().exp()
+    assert float(std.max()) == pytest.approx(0.1)
+    below = before.exp() < 0.1
+    assert torch.equal(policy.log_std[below], before[below])

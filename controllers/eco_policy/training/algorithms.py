@@ -156,6 +156,10 @@ class AlgoConfig:
     """Initial action standard deviation."""
     learn_std: bool = True
     """The action std is a learned parameter."""
+    max_std: float = 0.0
+    """Upper bound of every action's std, applied after each update and before each rollout (0: none). The deployed controller
+    acts with the mean: at std 0.17-0.49 the mean action of seed 1 at iteration 1375 walked 0.85 x the
+    speed, at 0.69 x the power, of its own sampled actions (docs/training.md)."""
     actor_hidden: tuple = (256, 128, 64)
     """Actor hidden layer sizes (the recipe's; the paper's 512-256-128)."""
     critic_hidden: tuple = (512, 256, 128)
@@ -275,6 +279,12 @@ class ConstrainedPPO:
         for p in [*self.policy.actor.parameters(), self.policy.log_std]:
             self.optimizer.state.pop(p, None)
         self.set_learning_rate(learning_rate)
+
+    def bound_std(self) -> None:
+        """Clip the learned action std to ``max_std`` (a projection after the updates; nothing at 0)."""
+        if self.cfg.max_std > 0:
+            with torch.no_grad():
+                self.policy.log_std.clamp_(max=math.log(self.cfg.max_std))
 
     def set_learning_rate(self, learning_rate: float) -> None:
         self.learning_rate = learning_rate
@@ -474,6 +484,7 @@ class ConstrainedPPO:
                     stats["clip_fraction"] += ((ratio - 1.0).abs() > cfg.clip).float().mean().item()
                     stats["mirror_loss"] += float(mirror)
                 updates += 1
+        self.bound_std()
         stats = {k: v / max(updates, 1) for k, v in stats.items()}
         ret_var = batch.returns.var()
         stats["explained_variance"] = float(1.0 - (batch.returns - batch.values).var() / (ret_var + 1e-8))

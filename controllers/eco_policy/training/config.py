@@ -59,6 +59,9 @@ class Pipeline:
     """Scale r of the paper's randomization and noise ranges the robust phase ramps to."""
     robust_step: float = 0.01
     """Increase of r per iteration that passes the robustness gate."""
+    perturbation_max_scale: float = 1.0
+    """Once r is at robust_max_scale, the gate goes on raising the training pushes and velocity
+    impulses up to this multiple of the paper's (2.5: impulses of 0.5 m/s; ``RobustRamp``)."""
     push_force_n: float = 100.0
     """Training pushes: largest force per horizontal axis (N) at r = robust_max_scale."""
     push_duration_s: float = 0.001
@@ -89,6 +92,15 @@ class Pipeline:
     the gate at iteration 1270 (883 energy iterations)."""
     ppo_energy_coef: float = 0.1
     """PPO's energy penalty in the energy phase (reward -coef * W)."""
+    settle_iterations: int = 300
+    """The run's last this many iterations are the settle phase (0: none, robust runs to the end)."""
+    settle_max_std: float = 0.1
+    """In settle, every action's std is bounded by this (``AlgoConfig.max_std``): the deployed controller acts
+    with the mean, which at the robust phase's std of 0.17-0.49 walked 0.85 x the speed, at 0.69 x the power,
+    of the sampled actions the constraint and the speed term had measured (seed 1, iteration 1375)."""
+    settle_energy_threshold_j: float = 70.0
+    """In settle, ECO's threshold steps on down towards this (J per episode) by the energy phase's hold
+    rule, over the phase's first half at most: the bounded actions spend less than the sampled ones."""
 
     def __post_init__(self):
         if self.energy_tolerance < 0 or self.min_time_between_falls_s < 0:
@@ -99,7 +111,7 @@ class Pipeline:
 
     def max_iterations(self, phase: str) -> float:
         return {"walk": self.walk_max_iterations, "track": self.track_max_iterations,
-                "energy": self.energy_max_iterations, "robust": math.inf}[phase]
+                "energy": self.energy_max_iterations, "robust": math.inf, "settle": math.inf}[phase]
 
 
 @dataclass(frozen=True)

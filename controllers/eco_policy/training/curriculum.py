@@ -133,21 +133,37 @@ class RobustRamp:
     backoff_below_s: float = 5.0
     """r drops by ``step`` after an iteration whose time between falls is below this (s): at a
     fixed r = 0.85, ECO's episodes went from 9.7 s to 1.5 s in 120 iterations."""
+    perturbation_max_scale: float = 1.0
+    """Once r is at ``max_scale``, each iteration that passes the gate goes on raising the push and
+    velocity-impulse magnitudes by ``step / max_scale`` of their configured size, up to this multiple
+    of it (the randomization and noise stay at ``max_scale``); 1: they stop with r."""
     hold_multipliers: bool = True
     """ECO's Lagrange multipliers hold while r ramps towards ``max_scale`` (as while the training wheels are on);
     with ``step`` 0, r stays where it starts and the multipliers work at any r (nominal-physics ECO
     runs, r = 0, otherwise had no constraint at all)."""
 
 
-def perturbation_scale(robust_scale: float, cfg: RobustRamp) -> float:
-    """Scale of the push and impulse magnitudes at robustness scale r: r / max_scale."""
-    return min(1.0, robust_scale / cfg.max_scale) if cfg.max_scale > 0 else 1.0
+def ramp_ceiling(cfg: RobustRamp) -> float:
+    """Highest ramp level: r = ``max_scale`` with the pushes and impulses at ``perturbation_max_scale``."""
+    return cfg.max_scale * max(1.0, cfg.perturbation_max_scale)
+
+
+def robust_scale(level: float, cfg: RobustRamp) -> float:
+    """r of the randomization and noise at ramp level ``level``: the level, at most ``max_scale``."""
+    return min(level, cfg.max_scale)
+
+
+def perturbation_scale(level: float, cfg: RobustRamp) -> float:
+    """Scale of the push and impulse magnitudes at ramp level ``level``: level / max_scale, at most
+    ``perturbation_max_scale`` (1 until r reaches ``max_scale``)."""
+    return min(max(1.0, cfg.perturbation_max_scale), level / cfg.max_scale) if cfg.max_scale > 0 else 1.0
 
 
 def next_robust_scale(scale: float, stats: GateStats, cfg: RobustRamp) -> float:
+    """Next ramp level: up by ``step`` after a passed gate (to ``ramp_ceiling``), down by it below the backoff."""
     passed = stats.time_between_falls_s >= cfg.min_time_between_falls_s and stats.speed_ratio >= cfg.min_speed_ratio
     if passed:
-        return min(cfg.max_scale, scale + cfg.step)
+        return min(ramp_ceiling(cfg), scale + cfg.step)
     if stats.time_between_falls_s < cfg.backoff_below_s:
         return max(0.0, scale - cfg.step)
     return scale

@@ -18,7 +18,11 @@
 4. **robust**: domain randomization, observation noise, pushes and velocity impulses and sloped
    floors (``terrain_slope_deg``), ramped by the gated robustness ramp up to
    ``robust_max_scale``, with the energy constraint in force throughout (the multipliers move
-   during the ramp). Runs to the end of the run.
+   during the ramp). Runs up to the settle phase (to the end of the run without one).
+5. **settle**: the last ``settle_iterations`` of the run, the robust phase's settings with the action
+   std bounded by ``settle_max_std`` and ECO's threshold stepping on down towards
+   ``settle_energy_threshold_j`` by the hold rule: what the constraint and the speed term measure
+   comes closer to the mean action that the deployed controller takes.
 
 Every phase change is appended to phases.json (phase, reason, iteration, what was measured) and
 the exact resume state at the change is kept in snapshots/PHASE-itNNNNN/;
@@ -41,8 +45,19 @@ from controllers.eco_policy.training.config import GATE_WINDOW, Pipeline, Walker
 from controllers.eco_policy.training.curves import read_progress
 from controllers.eco_policy.training.trainer import Trainer
 
-PHASES = ("walk", "track", "energy", "robust")
-"""The phases in their order (Pipeline: their gates and settings)."""
+PHASES = ("walk", "track", "energy", "robust", "settle")
+"""The phases in their order (Pipeline: their gates and settings; settle only with settle_iterations > 0)."""
+
+
+def last_phase(p: Pipeline) -> str:
+    return "settle" if p.settle_iterations > 0 else "robust"
+
+
+def phase_limit(phase: str, first: int, iterations: int, p: Pipeline) -> float:
+    """The iteration at which ``phase``, begun at ``first``, ends at the latest (robust: where settle begins)."""
+    if phase == "robust" and p.settle_iterations > 0:
+        return iterations - p.settle_iterations
+    return first + p.max_iterations(phase)
 
 
 def recent_time_between_falls_s(rows: list[dict], policy_dt_s: float) -> float:
@@ -102,8 +117,15 @@ def next_phase_config(cfg, phase: str, rows: list[dict]):
             env.perturbations, push_force_n=p.push_force_n, push_duration_s=p.push_duration_s),
             randomization=dataclasses.replace(env.randomization, slope_deg=slope, side_slope_deg=slope))
         ramp = dataclasses.replace(cfg.robust_ramp, start_scale=0.0, step=p.robust_step, max_scale=p.robust_max_scale,
-                                   hold_multipliers=False)
+                                   perturbation_max_scale=p.perturbation_max_scale, hold_multipliers=False)
         return dataclasses.replace(cfg, env=env, robust_ramp=ramp)
+    if phase == "settle":
+        algo = dataclasses.replace(algo, max_std=p.settle_max_std)
+        end_w, first = p.settle_energy_threshold_j / env.episode_length_s, int(rows[-1]["iteration"]) if rows else 0
+        if algo.algo == "ppo" or end_w >= algo.energy_limit_w:
+            return dataclasses.replace(cfg, algo=algo)
+        return dataclasses.replace(cfg, algo=dataclasses.replace(algo, energy_limit_w=end_w),
+                                   energy_limit_schedule=(algo.energy_limit_w, end_w, first, first + p.settle_iterations // 2))
     raise ValueError(f"unknown phase {phase!r}")
 
 
@@ -142,7 +164,7 @@ def run(cfg, out: Path, resume: bool, progress: bool = True):
                desc=f"{cfg.algo.algo} {phase}")
     try:
         while True:
-            limit = first + cfg.pipeline.max_iterations(phase)
+            limit = phase_limit(phase, first, cfg.iterations, cfg.pipeline)
 
             def passed() -> bool:
                 return gate_passed(phase, rows, cfg.pipeline, trainer.cfg.env.policy_dt_s,
@@ -153,9 +175,9 @@ def run(cfg, out: Path, resume: bool, progress: bool = True):
                 return passed() or row["iteration"] >= limit
 
             trainer.train(progress=progress, stop=stop, bar=bar)
-            if trainer.iteration >= cfg.iterations or phase == PHASES[-1]:
+            if trainer.iteration >= cfg.iterations or phase == last_phase(cfg.pipeline):
                 return trainer
-            reason = "gate" if passed() else "max iterations"
+            reason = "gate" if passed() else "end of the run" if phase == "robust" else "max iterations"
             measured = {"speed_ratio": float(np.mean([r["speed_ratio"] for r in rows[-GATE_WINDOW:]])),
                         "energy_cost_w": float(np.mean([r["energy_cost_w"] for r in rows[-GATE_WINDOW:]])),
                         "time_between_falls_s": recent_time_between_falls_s(rows, trainer.cfg.env.policy_dt_s)}

@@ -75,7 +75,8 @@ class Trainer:
         self.weight = cfg.curriculum.start_weight if cfg.curriculum.enabled else None
         """The curriculum weight w the next iteration trains with (None: no curriculum)."""
         self.robust_scale = cfg.robust_ramp.start_scale if robustness_on(cfg.env) else None
-        """Scale of randomization, noise and pushes the next iteration trains with (None: all off)."""
+        """Ramp level the next iteration trains with (None: all off): r of the randomization and noise,
+        and beyond ``robust_ramp.max_scale`` the pushes' and impulses' further growth (curriculum.robust_scale)."""
         if self.robust_scale is not None:
             self.env.robust_scale = self.robust_scale
         self.trained_scales = self.scales()
@@ -234,10 +235,12 @@ class Trainer:
     def step(self) -> dict:
         start, cpu_start = time.perf_counter(), time.process_time()
         self.trained_scales = self.env.assist_scale, self.env.reference_scale = self.scales()
-        self.env.robust_scale = 1.0 if self.robust_scale is None else self.robust_scale
-        self.env.perturbation_scale = C.perturbation_scale(self.env.robust_scale, self.cfg.robust_ramp)
+        level = 1.0 if self.robust_scale is None else self.robust_scale
+        self.env.robust_scale = level if self.robust_scale is None else C.robust_scale(level, self.cfg.robust_ramp)
+        self.env.perturbation_scale = C.perturbation_scale(level, self.cfg.robust_ramp)
         if hasattr(self.policy, "imu_error_bound_rad"):
             self.policy.imu_error_bound_rad.fill_(self.env.robust_scale * self.cfg.env.noise.euler_bias_rad)
+        self.learner.bound_std()
         weight = self.weight
         batch, stats, terms, gate = self.collect()
         collect_s, collect_cpu_s = time.perf_counter() - start, time.process_time() - cpu_start
