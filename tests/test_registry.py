@@ -15,6 +15,7 @@ def test_every_builtin_and_checkpoint_folder_resolves_to_a_controller():
         controller = registry.resolve(name, **({"checkpoint": ppo} if name == "policy" else {}))
         assert controller.command_mode in ("torque", "position") and controller.control_period_s > 0, name
     assert {"mpc", "ppo", "eco", "stand", "wbc_balance"} <= set(registry.available())
+    assert "probes" not in registry.available()  # seeds not chosen and probe runs are no controllers
     with pytest.raises(registry.ControllerError, match="no checkpoint given"):
         registry.resolve("policy")
 

@@ -251,6 +251,19 @@ def test_model_card_says_whether_the_energy_constraint_bound_and_held():
     assert "mu_e = 0.03" in constraint_lines(progress, ppo)[0] and "lambda 0 by construction" in constraint_lines(progress, ppo)[1]
 
 
+def test_model_card_phase_rows_say_what_each_gate_measured():
+    from controllers.eco_policy.package import phase_entry_text
+
+    gate = {"iteration": 313, "env_steps": 7689408, "wall_s": 4420.0, "phase": "energy", "reason": "gate",
+            "measured_before": {"speed_ratio": 1.0118, "energy_cost_w": 21.0567, "time_between_falls_s": 144.0}}
+    assert phase_entry_text(gate) == ("phase **energy** (gate): the last 10 iterations before it at 1.01 x the command, "
+                                      "21.06 W, a fall every 144 s per robot")
+    assert phase_entry_text({"iteration": 0, "env_steps": 0, "wall_s": 0.0, "phase": "walk", "reason": "start"}) \
+        == "phase **walk** (start)"
+    resumed = {"iteration": 300, "env_steps": 1, "wall_s": 1.0, "energy_limit_w": 2.5}
+    assert phase_entry_text(resumed) == "phase from here: energy_limit_w = 2.5"
+
+
 def test_a_committed_log_folder_gets_a_card_with_the_energy_terms(tmp_path):
     import json
 

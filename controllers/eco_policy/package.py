@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from controllers.eco_policy.training.algorithms import AlgoConfig
+from controllers.eco_policy.training.config import GATE_WINDOW
 from controllers.eco_policy.training.curves import plot_runs, read_progress
 
 import torch
@@ -51,6 +52,20 @@ def milestones(progress: dict[str, list[float]], episode_length_s: float) -> lis
     return found
 
 
+def phase_entry_text(entry: dict) -> str:
+    """One phases.json entry in words: a pipeline phase with what its gate measured before it, or
+    the settings changed at a ``--resume``."""
+    if "phase" not in entry:
+        return "phase from here: " + ", ".join(f"{k} = {v}" for k, v in entry.items()
+                                               if k not in ("iteration", "env_steps", "wall_s"))
+    text = f"phase **{entry['phase']}** ({entry.get('reason', '')})"
+    before = entry.get("measured_before")
+    if before:
+        text += (f": the last {GATE_WINDOW} iterations before it at {before['speed_ratio']:.2f} x the command, "
+                 f"{before['energy_cost_w']:.2f} W, a fall every {before['time_between_falls_s']:.0f} s per robot")
+    return text
+
+
 def model_card_phases(progress: dict, cfg: dict, phases: list[dict]) -> list[str]:
     lines = ["## Training wheels and phases", "",
              "| milestone | iteration | env steps | hours |", "|---|---|---|---|"]
@@ -59,8 +74,7 @@ def model_card_phases(progress: dict, cfg: dict, phases: list[dict]) -> list[str
         lines.append(f"| {what} | {progress['iteration'][i]:.0f} | {progress['env_steps'][i]:,.0f} | "
                      f"{progress['wall_s'][i] / 3600:.2f} |")
     for ph in phases:
-        changes = ", ".join(f"{k} = {v}" for k, v in ph.items() if k not in ("iteration", "env_steps", "wall_s"))
-        lines.append(f"| phase from here: {changes} | {ph['iteration']} | {ph['env_steps']:,} | {ph['wall_s'] / 3600:.2f} |")
+        lines.append(f"| {phase_entry_text(ph)} | {ph['iteration']} | {ph['env_steps']:,} | {ph['wall_s'] / 3600:.2f} |")
     return lines + [""] if len(lines) > 4 else []
 
 

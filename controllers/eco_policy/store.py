@@ -34,9 +34,15 @@ def checkpoints_for(name: str) -> list[Path]:
     return sorted((CHECKPOINT_DIR / name).glob("**/checkpoint.pt"))
 
 
+PROBES_DIR = "probes"
+"""The folder of probe runs and seeds not chosen: their checkpoints are not controllers (run one
+with ``LABEL=PATH``)."""
+
+
 def learned_names() -> frozenset[str]:
     """``ppo`` and ``eco`` (a clear error later if their checkpoint is missing) and every
-    folder that holds a checkpoint."""
-    found = {p.name for p in CHECKPOINT_DIR.iterdir() if p.is_dir() and any(p.glob("**/checkpoint.pt"))} \
+    folder that holds a checkpoint, but for ``PROBES_DIR``."""
+    found = {p.name for p in CHECKPOINT_DIR.iterdir()
+             if p.is_dir() and p.name != PROBES_DIR and any(p.glob("**/checkpoint.pt"))} \
         if CHECKPOINT_DIR.is_dir() else set()
     return frozenset({"ppo", "eco"} | found)
