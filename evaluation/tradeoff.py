@@ -51,9 +51,39 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def points(groups: list[dict], weakest_pushes: list[dict], speed_mps: float) -> list[dict]:
+def energy_budget(training_cfg: dict | None) -> str:
+    """How a learned policy's training limited its energy, from its checkpoint's config: ECO's
+    threshold (J per episode) or PPO's penalty weight; "" for a controller that was not trained."""
+    if not training_cfg or "algo" not in training_cfg:
+        return ""
+    algo, env = training_cfg["algo"], training_cfg["env"]
+    if algo["algo"] == "ppo":
+        penalty = -dict(map(tuple, env.get("reward_scales_override", ()))).get("energy", 0.0)
+        return f"penalty {penalty:g}" if penalty else "no energy term"
+    if not algo.get("use_energy_constraint", True):
+        return "no energy constraint"
+    return f"{algo['energy_limit_w'] * env['episode_length_s']:.0f} J"
+
+
+def controller_budget(name: str) -> str:
+    """:func:`energy_budget` of a controller name: its checkpoint's (a learned name: the newest one)."""
+    from controllers.eco_policy.policy import load_checkpoint
+    from controllers.eco_policy.store import checkpoints_for, learned_names
+    from controllers.registry import SPEED_LOOP_SUFFIX
+
+    label, path = split_label(name.removesuffix(SPEED_LOOP_SUFFIX))
+    if path is None:
+        paths = checkpoints_for(label) if label in learned_names() else []
+        if not paths:
+            return ""
+        path = paths[-1]
+    return energy_budget(load_checkpoint(path)[1])
+
+
+def points(groups: list[dict], weakest_pushes: list[dict], speed_mps: float,
+           budgets: dict[str, str] | None = None) -> list[dict]:
     """One row per controller: mean power at the speed (``groups`` of a comparison), falls, the
-    weakest push and its direction (``weakest`` of a push sweep)."""
+    weakest push and its direction (``weakest`` of a push sweep), its training energy budget."""
     weakest = {w["controller"]: w for w in weakest_pushes}
     rows = []
     for g in groups:
@@ -63,7 +93,7 @@ def points(groups: list[dict], weakest_pushes: list[dict], speed_mps: float) -> 
         rows.append({"controller": g["controller"], "power_w": g["power_mean_w_mean"], "power_ci95_w": g["power_mean_w_ci95"],
                      "speed_mps": g["speed_mean_mps_mean"], "falls": g["falls"], "runs": g["runs"],
                      "weakest_push_n": w["weakest_force_n"], "weakest_direction_deg": w["weakest_direction_deg"],
-                     "weakest_liftoff": w["weakest_liftoff"]})
+                     "weakest_liftoff": w["weakest_liftoff"], "energy_budget": (budgets or {}).get(g["controller"], "")})
     return rows
 
 
@@ -79,10 +109,11 @@ def write_outputs(out: Path, rows: list[dict], args) -> Path:
              f"Power: nominal condition, {args.runs} x {args.duration:g} s at {args.speed:g} m/s (mean over the runs "
              f"that did not fall). Push: the weakest of {args.directions} directions at either lift-off, "
              f"{args.push_duration:g} s pushes at {args.push_speed:g} m/s, refined to {args.refine_deg} deg.", "",
-             "| controller | power [W] | speed [m/s] | falls | weakest push [N] | at [deg] | lift-off |",
-             "|---|---|---|---|---|---|---|"]
+             "Training energy budget: ECO's threshold per 24 s episode, PPO's penalty weight.", "",
+             "| controller | training energy budget | power [W] | speed [m/s] | falls | weakest push [N] | at [deg] | lift-off |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['controller']} | {r['power_w']:.2f} ± {r['power_ci95_w']:.2f} | {r['speed_mps']:.3f} | "
+        lines.append(f"| {r['controller']} | {r.get('energy_budget', '')} | {r['power_w']:.2f} ± {r['power_ci95_w']:.2f} | {r['speed_mps']:.3f} | "
                      f"{r['falls']}/{r['runs']} | {r['weakest_push_n']:.0f} | {r['weakest_direction_deg']:.1f} | "
                      f"{r['weakest_liftoff']} |")
     write_text_atomic(out / "tradeoff.md", "\n".join(lines) + "\n")
@@ -97,7 +128,8 @@ def plot(rows: list[dict], path: Path, speed_mps: float) -> Path:
         c = colors[r["controller"]]
         ax.errorbar(r["weakest_push_n"], r["power_w"], yerr=r["power_ci95_w"], fmt="o", ms=8, color=c,
                     mfc=c if not r["falls"] else "none", capsize=3, label=r["controller"])
-        ax.annotate(r["controller"], (r["weakest_push_n"], r["power_w"]), textcoords="offset points", xytext=(6, 4),
+        budget = f" ({r['energy_budget']})" if r.get("energy_budget") else ""
+        ax.annotate(r["controller"] + budget, (r["weakest_push_n"], r["power_w"]), textcoords="offset points", xytext=(6, 4),
                     fontsize=8)
     ax.set_xlabel("weakest push survived [N] (0.1 s, any direction, either lift-off)")
     ax.set_ylabel(f"power at {speed_mps:g} m/s [W]")
@@ -126,7 +158,8 @@ def make_tradeoff(args: argparse.Namespace) -> int:
         out=work / "push", controllers=controllers, speed_mps=args.push_speed, durations_s=(args.push_duration,),
         directions_deg=args.directions_deg, refine_deg=args.refine_width_deg,
         jobs=args.jobs))
-    rows = points(power.groups, sweep.weakest, args.speed)
+    budgets = {split_label(c)[0]: controller_budget(c) for c in controllers}
+    rows = points(power.groups, sweep.weakest, args.speed, budgets)
     figure = write_outputs(out, rows, args)
     print((out / "tradeoff.md").read_text())
     print(f"written: {out}/tradeoff.csv, tradeoff.md, {figure.name}")

@@ -228,3 +228,15 @@ def test_past_the_ceiling_of_r_only_the_pushes_and_impulses_go_on_growing_and_ba
     assert C.perturbation_scale(levels[-1], cfg) == pytest.approx(2.0)
     level = C.next_robust_scale(0.7, falling, cfg)  # falls: the extra push size goes before r does
     assert (C.robust_scale(level, cfg), C.perturbation_scale(level, cfg)) == pytest.approx((0.5, 1.2))
+
+
+def test_above_the_speed_ceiling_only_the_extra_push_size_backs_off():
+    cfg = C.RobustRamp(step=0.1, max_scale=0.5, perturbation_max_scale=2.0, min_time_between_falls_s=10.0,
+                       min_speed_ratio=0.7, max_speed_ratio=1.1)
+    fast, on_command = C.GateStats(245.76, 0, 1e3, 0.5, 1.2), C.GateStats(245.76, 0, 1e3, 0.5, 1.05)
+    assert C.next_robust_scale(0.8, fast, cfg) == pytest.approx(0.7)
+    assert C.next_robust_scale(0.55, fast, cfg) == pytest.approx(0.5)  # r itself stays
+    assert C.next_robust_scale(0.3, fast, cfg) == pytest.approx(0.3)  # below the ceiling of r: holds
+    assert C.next_robust_scale(0.8, on_command, cfg) == pytest.approx(0.9)
+    assert C.next_robust_scale(0.8, fast, C.RobustRamp(step=0.1, max_scale=0.5, perturbation_max_scale=2.0,
+                                                       min_time_between_falls_s=10.0)) == pytest.approx(0.9)

@@ -117,6 +117,8 @@ RAMP_FLAGS = {  # flag: (RobustRamp field, help)
     "robust_max": ("max_scale", "r stops growing at this scale"),
     "robust_gate_fall_s": ("min_time_between_falls_s", "robustness gate: minimum mean time between falls [s]"),
     "robust_gate_speed_ratio": ("min_speed_ratio", "robustness gate: minimum mean forward speed / mean commanded speed"),
+    "robust_gate_max_speed_ratio": ("max_speed_ratio", "robustness gate: maximum mean forward speed / mean commanded "
+                                    "speed; above it the push size past the configured one backs off"),
     "robust_backoff_s": ("backoff_below_s", "r drops by the step after an iteration whose time between falls is below this [s] (0: never)"),
 }
 

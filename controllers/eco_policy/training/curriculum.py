@@ -137,6 +137,10 @@ class RobustRamp:
     """Once r is at ``max_scale``, each iteration that passes the gate goes on raising the push and
     velocity-impulse magnitudes by ``step / max_scale`` of their configured size, up to this multiple
     of it (the randomization and noise stay at ``max_scale``); 1: they stop with r."""
+    max_speed_ratio: float = math.inf
+    """Gate: at most this mean forward speed / command. Above it the level drops by ``step``, but not
+    below ``max_scale``: only the push size past the configured one goes (pushes ramped to 2.1 x the
+    paper's sped the lean gait up to 1.22 x the command in training and +27..+39 % in the harness)."""
     hold_multipliers: bool = True
     """ECO's Lagrange multipliers hold while r ramps towards ``max_scale`` (as while the training wheels are on);
     with ``step`` 0, r stays where it starts and the multipliers work at any r (nominal-physics ECO
@@ -160,10 +164,14 @@ def perturbation_scale(level: float, cfg: RobustRamp) -> float:
 
 
 def next_robust_scale(scale: float, stats: GateStats, cfg: RobustRamp) -> float:
-    """Next ramp level: up by ``step`` after a passed gate (to ``ramp_ceiling``), down by it below the backoff."""
-    passed = stats.time_between_falls_s >= cfg.min_time_between_falls_s and stats.speed_ratio >= cfg.min_speed_ratio
+    """Next ramp level: up by ``step`` after a passed gate (to ``ramp_ceiling``), down by it below the
+    backoff or, to ``max_scale`` at the lowest, above the speed ceiling."""
+    passed = (stats.time_between_falls_s >= cfg.min_time_between_falls_s
+              and cfg.min_speed_ratio <= stats.speed_ratio <= cfg.max_speed_ratio)
     if passed:
         return min(ramp_ceiling(cfg), scale + cfg.step)
     if stats.time_between_falls_s < cfg.backoff_below_s:
         return max(0.0, scale - cfg.step)
+    if stats.speed_ratio > cfg.max_speed_ratio:
+        return max(min(scale, cfg.max_scale), scale - cfg.step)
     return scale
