@@ -51,9 +51,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def energy_budget(training_cfg: dict | None) -> str:
+def energy_budget(training_cfg: dict | None, last_limit_w: float | None = None) -> str:
     """How a learned policy's training limited its energy, from its checkpoint's config: ECO's
-    threshold (J per episode) or PPO's penalty weight; "" for a controller that was not trained."""
+    threshold in force at its last iteration (``last_limit_w``, W; else the end of its threshold
+    schedule) in J per episode, or PPO's penalty weight; "" for a controller that was not trained."""
     if not training_cfg or "algo" not in training_cfg:
         return ""
     algo, env = training_cfg["algo"], training_cfg["env"]
@@ -62,13 +63,17 @@ def energy_budget(training_cfg: dict | None) -> str:
         return f"penalty {penalty:g}" if penalty else "no energy term"
     if not algo.get("use_energy_constraint", True):
         return "no energy constraint"
-    return f"{algo['energy_limit_w'] * env['episode_length_s']:.0f} J"
+    schedule = training_cfg.get("energy_limit_schedule")
+    limit_w = last_limit_w if last_limit_w is not None else schedule[1] if schedule else algo["energy_limit_w"]
+    return f"{limit_w * env['episode_length_s']:.0f} J"
 
 
 def controller_budget(name: str) -> str:
-    """:func:`energy_budget` of a controller name: its checkpoint's (a learned name: the newest one)."""
+    """:func:`energy_budget` of a controller name: its checkpoint's (a learned name: the newest one),
+    with the threshold of the last row of the progress.csv beside it."""
     from controllers.eco_policy.policy import load_checkpoint
     from controllers.eco_policy.store import checkpoints_for, learned_names
+    from controllers.eco_policy.training.curves import read_progress
     from controllers.registry import SPEED_LOOP_SUFFIX
 
     label, path = split_label(name.removesuffix(SPEED_LOOP_SUFFIX))
@@ -77,7 +82,8 @@ def controller_budget(name: str) -> str:
         if not paths:
             return ""
         path = paths[-1]
-    return energy_budget(load_checkpoint(path)[1])
+    limits = read_progress(Path(path).parent).get("energy_limit_w") if (Path(path).parent / "progress.csv").is_file() else None
+    return energy_budget(load_checkpoint(path)[1], float(limits[-1]) if limits else None)
 
 
 def points(groups: list[dict], weakest_pushes: list[dict], speed_mps: float,

@@ -27,6 +27,8 @@ def test_points_join_power_and_weakest_push_per_controller(tmp_path):
 
 def test_energy_budget_reads_the_threshold_or_the_penalty_from_the_training_config():
     env = {"episode_length_s": 24.0, "reward_scales_override": [["tracking_mean_vel", 6.0], ["energy", -0.1]]}
+    eco = {"algo": {"algo": "eco", "energy_limit_w": 100 / 24}, "env": env, "energy_limit_schedule": [100 / 24, 80 / 24, 0, 9]}
+    assert tradeoff.energy_budget(eco) == "80 J" and tradeoff.energy_budget(eco, 90 / 24) == "90 J"
     assert tradeoff.energy_budget({"algo": {"algo": "eco", "energy_limit_w": 70 / 24}, "env": env}) == "70 J"
     assert tradeoff.energy_budget({"algo": {"algo": "ppo", "energy_limit_w": 3.0}, "env": env}) == "penalty 0.1"
     assert tradeoff.energy_budget({"algo": {"algo": "ppo"}, "env": {"episode_length_s": 24.0}}) == "no energy term"
