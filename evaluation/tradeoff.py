@@ -141,6 +141,7 @@ def plot(rows: list[dict], path: Path, speed_mps: float) -> Path:
     ax.set_ylabel(f"power at {speed_mps:g} m/s [W]")
     ax.set_title("energy against robustness (lower right is better)")
     ax.set_ylim(bottom=0)
+    ax.set_xlim(right=max([r["weakest_push_n"] for r in rows], default=0) * 1.25 + 1)  # room for the labels
     return _save(fig, [ax], path)
 
 
