@@ -115,7 +115,7 @@ def write_outputs(out: Path, rows: list[dict], args) -> Path:
              f"Power: nominal condition, {args.runs} x {args.duration:g} s at {args.speed:g} m/s (mean over the runs "
              f"that did not fall). Push: the weakest of {args.directions} directions at either lift-off, "
              f"{args.push_duration:g} s pushes at {args.push_speed:g} m/s, refined to {args.refine_deg} deg.", "",
-             "Training energy budget: ECO's threshold per 24 s episode, PPO's penalty weight.", "",
+             "Training energy budget: ECO's threshold per training episode at its last iteration, PPO's penalty weight per W.", "",
              "| controller | training energy budget | power [W] | speed [m/s] | falls | weakest push [N] | at [deg] | lift-off |",
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
