@@ -8,7 +8,7 @@ import pytest
 
 from controllers.eco_policy.train import main as train_main
 from controllers.eco_policy.training.config import Pipeline, TrainConfig, config_from_dict
-from controllers.eco_policy.training.pipeline import PHASES, gate_passed
+from controllers.eco_policy.training.pipeline import PHASES, gate_passed, next_phase_config
 from tests.test_train import TIMING, rows
 
 TINY = ["--num-envs", "16", "--steps-per-env", "8", "--actor-hidden", "32", "32", "--critic-hidden", "32", "32",
@@ -55,6 +55,9 @@ def test_the_default_recipe_runs_every_phase_records_them_and_resumes_across_the
     assert end_w > limits[-1] >= settle_w - 1e-9
     assert all(b <= a + 1e-9 for a, b in zip(limits[settle_start:], limits[settle_start + 1:]))
     assert cfg["energy_limit_schedule"][:2] == pytest.approx([end_w, settle_w])
+    assert cfg["robust_ramp"]["perturbation_max_scale"] == Pipeline.settle_perturbation_max_scale
+    pert = [float(x["perturbation_scale"]) for x in a]
+    assert max(pert[robust_start:]) <= max(Pipeline.perturbation_max_scale, Pipeline.settle_perturbation_max_scale)
     # stopped in the middle of a phase, resumed in a later call: the same run
     assert train_main(["--algo", "eco", "--iterations", "6", "--out", str(part), *TINY]) == 0
     assert train_main(["--resume", str(part), "--iterations", "16", "--no-progress"]) == 0
@@ -165,3 +168,15 @@ def test_every_committed_training_config_loads():
     configs = [p for d in ("controllers/eco_policy/checkpoints", "training_runs") for p in (root / d).rglob("config.json")]
     loaded = [config_from_dict(d) for d in (json.loads(p.read_text()) for p in configs) if "env" in d]  # not imitation
     assert len(loaded) >= 10
+
+
+def test_settle_may_ramp_the_pushes_past_the_robust_phase_under_a_speed_ceiling():
+    cfg = TrainConfig(pipeline=Pipeline(settle_perturbation_max_scale=2.5, settle_max_speed_ratio=1.1))
+    robust = next_phase_config(cfg, "robust", [])
+    settle = next_phase_config(robust, "settle", [{"iteration": 10}])
+    assert robust.robust_ramp.perturbation_max_scale == Pipeline.perturbation_max_scale
+    assert robust.robust_ramp.max_speed_ratio == float("inf")
+    assert (settle.robust_ramp.perturbation_max_scale, settle.robust_ramp.max_speed_ratio) == (2.5, 1.1)
+    assert settle.robust_ramp.max_scale == robust.robust_ramp.max_scale  # r itself stays where robust left it
+    with pytest.raises(ValueError, match="settle_perturbation_max_scale"):
+        Pipeline(settle_perturbation_max_scale=0.5)

@@ -22,6 +22,10 @@ def test_tracking_terms():
     # the mean-speed kernel: standing still at 0.1 m/s earns 14 %, 15 % off the command 96 %
     assert R.tracking_mean_vel(cmd, np.array([[0.0, 0.0]]))[0] == pytest.approx(math.exp(-2.0))
     assert R.tracking_mean_vel(cmd, np.array([[0.085, 0.0]]))[0] > 0.95
+    # a sharper kernel (env.tracking_mean_vel_weight) tells 15 % off from on the command
+    ctx = {"cmd": np.array([[0.1, 0.0, 0.0]]), "mean_vel_xy": np.array([[0.085, 0.0]])}
+    sharp = R.compute_terms(ctx, ["tracking_mean_vel"], mean_vel_weight=1000.0)["tracking_mean_vel"][0]
+    assert sharp == pytest.approx(math.exp(-1000.0 * 0.015 ** 2)) and sharp < 0.8
 
 
 def test_foot_terms():

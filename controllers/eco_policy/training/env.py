@@ -80,6 +80,9 @@ class EnvConfig:
     terms); "paper": the paper's table (with it, assisted robots learned to step in place)."""
     reward_scales_override: tuple = ()
     """(name, scale) pairs added to / replacing the reward set's scales (e.g. ("energy", -0.01))."""
+    tracking_mean_vel_weight: float = 200.0
+    """Sharpness w of the gait-cycle mean-speed term exp(-w e^2) (1 / (m/s)^2): at 200 it is 0.96 at an
+    error of 0.015 m/s (15 % at 0.1 m/s), so it hardly tells a gait on the command from one 15 % off."""
     obs_frames: int = 15
     """Stacked policy observation frames (the paper's 15)."""
     gait_cycle_s: float = spec.GAIT_CYCLE_S
@@ -115,6 +118,8 @@ class EnvConfig:
     walking ECO policy trained that way at nominal physics drifted to 2.9x its commanded speed."""
 
     def __post_init__(self):
+        if self.tracking_mean_vel_weight <= 0:
+            raise ValueError(f"env.tracking_mean_vel_weight must be > 0, got {self.tracking_mean_vel_weight}")
         ratio = self.policy_dt_s / self.physics_dt_s
         if self.num_envs < 1 or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError("num_envs >= 1 and policy_dt_s a multiple of physics_dt_s are required")
@@ -416,7 +421,7 @@ class BruceVecEnv:
         timed_out = (self.episode_step >= cfg.episode_steps) & ~fallen
 
         ctx = self._reward_context(qpos, qvel, last, energy_cost)
-        terms = R.compute_terms(ctx, self.scales)
+        terms = R.compute_terms(ctx, self.scales, mean_vel_weight=cfg.tracking_mean_vel_weight)
         reward = R.total_reward(terms, self.scales, cfg.policy_dt_s, self.only_positive)
 
         done = fallen | timed_out

@@ -22,7 +22,9 @@
 5. **settle**: the last ``settle_iterations`` of the run, the robust phase's settings with the action
    std bounded by ``settle_max_std`` and ECO's threshold stepping on down towards
    ``settle_energy_threshold_j`` by the hold rule: what the constraint and the speed term measure
-   comes closer to the mean action that the deployed controller takes.
+   comes closer to the mean action that the deployed controller takes. Optionally the gate goes on
+   raising the pushes and impulses past the paper's (``settle_perturbation_max_scale``) while the speed
+   stays below ``settle_max_speed_ratio`` x the command (off by default).
 
 Every phase change is appended to phases.json (phase, reason, iteration, what was measured) and
 the exact resume state at the change is kept in snapshots/PHASE-itNNNNN/;
@@ -121,6 +123,9 @@ def next_phase_config(cfg, phase: str, rows: list[dict]):
         return dataclasses.replace(cfg, env=env, robust_ramp=ramp)
     if phase == "settle":
         algo = dataclasses.replace(algo, max_std=p.settle_max_std)
+        ramp = dataclasses.replace(cfg.robust_ramp, perturbation_max_scale=p.settle_perturbation_max_scale,
+                                   max_speed_ratio=p.settle_max_speed_ratio)
+        cfg = dataclasses.replace(cfg, robust_ramp=ramp)
         end_w, first = p.settle_energy_threshold_j / env.episode_length_s, int(rows[-1]["iteration"]) if rows else 0
         if algo.algo == "ppo" or end_w >= algo.energy_limit_w:
             return dataclasses.replace(cfg, algo=algo)

@@ -145,12 +145,13 @@ OPTIONAL_TERMS = ("energy", "tracking_mean_vel")
 """Terms in no set, switched on by giving them a scale."""
 
 
-def compute_terms(ctx: dict, names) -> dict:
-    """Evaluate the named terms on an environment context of arrays (see env._reward_context)."""
+def compute_terms(ctx: dict, names, mean_vel_weight: float = 200.0) -> dict:
+    """Evaluate the named terms on an environment context of arrays (see env._reward_context);
+    ``mean_vel_weight``: the sharpness of ``tracking_mean_vel``."""
     f = {
         "tracking_lin_vel": lambda: tracking_lin_vel(ctx["cmd"][:, :2], ctx["vel_heading"][:, :2]),
         "tracking_ang_vel": lambda: tracking_ang_vel(ctx["cmd"][:, 2], ctx["yaw_rate"]),
-        "tracking_mean_vel": lambda: tracking_mean_vel(ctx["cmd"][:, :2], ctx["mean_vel_xy"]),
+        "tracking_mean_vel": lambda: tracking_mean_vel(ctx["cmd"][:, :2], ctx["mean_vel_xy"], mean_vel_weight),
         "foot_air_time": lambda: foot_air_time(ctx["air_time"], ctx["first_contact"]),
         "foot_contact_velocity": lambda: foot_contact_velocity(ctx["foot_vel_xy"], ctx["contact"]),
         "foot_clearance": lambda: foot_clearance(ctx["foot_height"], ~ctx["stance"]),
