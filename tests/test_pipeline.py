@@ -178,5 +178,10 @@ def test_settle_may_ramp_the_pushes_past_the_robust_phase_under_a_speed_ceiling(
     assert robust.robust_ramp.max_speed_ratio == float("inf")
     assert (settle.robust_ramp.perturbation_max_scale, settle.robust_ramp.max_speed_ratio) == (2.5, 1.1)
     assert settle.robust_ramp.max_scale == robust.robust_ramp.max_scale  # r itself stays where robust left it
+    # the robust phase's own ramp past the paper's and its own ceiling stay in force
+    own = dataclasses.replace(robust, robust_ramp=dataclasses.replace(robust.robust_ramp, perturbation_max_scale=3.0,
+                                                                      max_speed_ratio=1.05))
+    settled = next_phase_config(own, "settle", [{"iteration": 10}])
+    assert (settled.robust_ramp.perturbation_max_scale, settled.robust_ramp.max_speed_ratio) == (3.0, 1.05)
     with pytest.raises(ValueError, match="settle_perturbation_max_scale"):
         Pipeline(settle_perturbation_max_scale=0.5)

@@ -102,13 +102,14 @@ class Pipeline:
     """In settle, ECO's threshold steps on down towards this (J per episode) by the energy phase's hold
     rule, over the phase's first half at most: the bounded actions spend less than the sampled ones."""
     settle_perturbation_max_scale: float = 1.0
-    """In settle, the gate goes on raising the training pushes and velocity impulses past the robust
-    phase's, up to this multiple of the paper's (``RobustRamp.perturbation_max_scale``; 1: not past it).
-    2.5 with ``settle_max_speed_ratio`` 1.1 took seed 0's weakest push from 10 to 12 N but sent seed 1
-    to 1.17-1.26 x the command with falls under payload, motor strength 0.8 and a headwind
+    """In settle, the gate goes on raising the training pushes and velocity impulses up to this multiple
+    of the paper's (``RobustRamp.perturbation_max_scale``; never below the robust phase's). 2.5 with
+    ``settle_max_speed_ratio`` 1.1 left seed 0's weakest push within the snapshot-to-snapshot spread of
+    the recipe's settle (9.2 against 8.0 N over the last five snapshots, 6-12 N) and sent seed 1 to
+    1.17-1.26 x the command with falls under payload, motor strength 0.8 and a headwind
     (docs/training.md), so it is off by default."""
     settle_max_speed_ratio: float = math.inf
-    """In settle, the ramp's speed ceiling (``RobustRamp.max_speed_ratio``; inf: none)."""
+    """In settle, the ramp's speed ceiling (``RobustRamp.max_speed_ratio``; never above the robust phase's)."""
 
     def __post_init__(self):
         if self.energy_tolerance < 0 or self.min_time_between_falls_s < 0:

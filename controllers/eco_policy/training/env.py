@@ -82,7 +82,8 @@ class EnvConfig:
     """(name, scale) pairs added to / replacing the reward set's scales (e.g. ("energy", -0.01))."""
     tracking_mean_vel_weight: float = 200.0
     """Sharpness w of the gait-cycle mean-speed term exp(-w e^2) (1 / (m/s)^2): at 200 it is 0.96 at an
-    error of 0.015 m/s (15 % at 0.1 m/s), so it hardly tells a gait on the command from one 15 % off."""
+    error of 0.015 m/s (15 % at 0.1 m/s), so it hardly tells a gait on the command from one 15 % off;
+    1000 in settle (A/B G, docs/training.md) ran faster in training and ended no closer to the command."""
     obs_frames: int = 15
     """Stacked policy observation frames (the paper's 15)."""
     gait_cycle_s: float = spec.GAIT_CYCLE_S

@@ -123,8 +123,9 @@ def next_phase_config(cfg, phase: str, rows: list[dict]):
         return dataclasses.replace(cfg, env=env, robust_ramp=ramp)
     if phase == "settle":
         algo = dataclasses.replace(algo, max_std=p.settle_max_std)
-        ramp = dataclasses.replace(cfg.robust_ramp, perturbation_max_scale=p.settle_perturbation_max_scale,
-                                   max_speed_ratio=p.settle_max_speed_ratio)
+        ramp = cfg.robust_ramp  # settle never loosens the robust phase's ramp
+        ramp = dataclasses.replace(ramp, perturbation_max_scale=max(ramp.perturbation_max_scale, p.settle_perturbation_max_scale),
+                                   max_speed_ratio=min(ramp.max_speed_ratio, p.settle_max_speed_ratio))
         cfg = dataclasses.replace(cfg, robust_ramp=ramp)
         end_w, first = p.settle_energy_threshold_j / env.episode_length_s, int(rows[-1]["iteration"]) if rows else 0
         if algo.algo == "ppo" or end_w >= algo.energy_limit_w:
