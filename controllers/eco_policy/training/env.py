@@ -80,7 +80,7 @@ class EnvConfig:
     terms); "paper": the paper's table (with it, assisted robots learned to step in place)."""
     reward_scales_override: tuple = ()
     """(name, scale) pairs added to / replacing the reward set's scales (e.g. ("energy", -0.01))."""
-    tracking_mean_vel_weight: float = 200.0
+    tracking_mean_vel_weight: float = R.MEAN_VEL_WEIGHT
     """Sharpness w of the gait-cycle mean-speed term exp(-w e^2) (1 / (m/s)^2): at 200 it is 0.96 at an
     error of 0.015 m/s (15 % at 0.1 m/s), so it hardly tells a gait on the command from one 15 % off;
     1000 in settle (A/B G, docs/training.md) ran faster in training and ended no closer to the command."""

@@ -107,7 +107,11 @@ def dof_acc(qdd):
     return (qdd ** 2).sum(axis=-1)
 
 
-def tracking_mean_vel(cmd_xy, mean_vel_xy, weight=200.0):
+MEAN_VEL_WEIGHT = 200.0
+"""Default sharpness of ``tracking_mean_vel`` (1 / (m/s)^2; ``EnvConfig.tracking_mean_vel_weight``)."""
+
+
+def tracking_mean_vel(cmd_xy, mean_vel_xy, weight=MEAN_VEL_WEIGHT):
     """Planar velocity averaged over about a gait cycle against the command (an extension of ours).
 
     The harness scores the mean speed, and the instantaneous kernel is flat near the command
@@ -145,7 +149,7 @@ OPTIONAL_TERMS = ("energy", "tracking_mean_vel")
 """Terms in no set, switched on by giving them a scale."""
 
 
-def compute_terms(ctx: dict, names, mean_vel_weight: float = 200.0) -> dict:
+def compute_terms(ctx: dict, names, mean_vel_weight: float = MEAN_VEL_WEIGHT) -> dict:
     """Evaluate the named terms on an environment context of arrays (see env._reward_context);
     ``mean_vel_weight``: the sharpness of ``tracking_mean_vel``."""
     f = {
