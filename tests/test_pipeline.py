@@ -185,3 +185,18 @@ def test_settle_may_ramp_the_pushes_past_the_robust_phase_under_a_speed_ceiling(
     assert (settled.robust_ramp.perturbation_max_scale, settled.robust_ramp.max_speed_ratio) == (3.0, 1.05)
     with pytest.raises(ValueError, match="settle_perturbation_max_scale"):
         Pipeline(settle_perturbation_max_scale=0.5)
+
+
+def test_settle_may_shrink_the_steps_over_its_second_half():
+    cfg = TrainConfig(iterations=1000, pipeline=Pipeline(settle_iterations=300, settle_final_desired_kl=0.001))
+    settle = next_phase_config(next_phase_config(cfg, "robust", []), "settle", [{"iteration": 700}])
+    assert settle.desired_kl_schedule == (cfg.algo.desired_kl, 0.001, 850, 1000)
+    assert settle.desired_kl_at(700) == settle.desired_kl_at(850) == cfg.algo.desired_kl
+    assert settle.desired_kl_at(925) == pytest.approx(cfg.algo.desired_kl * 0.1 ** 0.5)  # geometric
+    assert settle.desired_kl_at(1000) == pytest.approx(0.001)
+    plain = next_phase_config(next_phase_config(TrainConfig(), "robust", []), "settle", [{"iteration": 700}])
+    assert plain.desired_kl_schedule == () and plain.desired_kl_at(1999) == plain.algo.desired_kl
+    with pytest.raises(ValueError, match="settle_final_desired_kl"):
+        Pipeline(settle_final_desired_kl=-1.0)
+    with pytest.raises(ValueError, match="desired_kl_schedule"):
+        TrainConfig(desired_kl_schedule=(0.01, 0.0, 0, 10))

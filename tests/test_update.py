@@ -104,3 +104,13 @@ def test_the_std_bound_clips_only_the_stds_above_it():
     assert float(std.max()) == pytest.approx(0.1)
     below = before.exp() < 0.1
     assert torch.equal(policy.log_std[below], before[below])
+
+
+def test_the_adaptive_schedule_follows_the_moving_kl_target():
+    policy, _ = policy_and_batch(64)
+    learner = ConstrainedPPO(policy, AlgoConfig(learning_rate=1e-3), spec.mirror_obs, spec.mirror_action)
+    learner.adapt_learning_rate(0.005)  # within [0.5, 2] x the default target: holds
+    assert learner.learning_rate == pytest.approx(1e-3)
+    learner.desired_kl = 0.001
+    learner.adapt_learning_rate(0.005)  # the same KL is now too large: the step shrinks
+    assert learner.learning_rate == pytest.approx(1e-3 / 1.5)

@@ -261,6 +261,8 @@ class ConstrainedPPO:
         self.mirror_obs, self.mirror_action = mirror_obs, mirror_action
         self.optimizer = torch.optim.Adam([p for p in policy.parameters() if p.requires_grad], lr=config.learning_rate)
         self.learning_rate = config.learning_rate
+        self.desired_kl = config.desired_kl
+        """The adaptive schedule's KL target now (the trainer may move it: ``TrainConfig.desired_kl_schedule``)."""
         # one multiplier per constraint: [energy, mirror]
         self.lambdas = torch.full((2,), float(config.lambda_init), requires_grad=True)
         self.lambda_optimizer = torch.optim.Adam([self.lambdas], lr=config.lambda_lr)
@@ -294,9 +296,9 @@ class ConstrainedPPO:
     def adapt_learning_rate(self, kl: float) -> None:
         """The adaptive schedule after a minibatch step: /1.5 above 2x the KL target, x1.5 below half
         of it, within [1e-5, 1e-2]."""
-        if kl > 2.0 * self.cfg.desired_kl:
+        if kl > 2.0 * self.desired_kl:
             self.set_learning_rate(max(1e-5, self.learning_rate / 1.5))
-        elif 0.0 < kl < 0.5 * self.cfg.desired_kl:
+        elif 0.0 < kl < 0.5 * self.desired_kl:
             self.set_learning_rate(min(1e-2, self.learning_rate * 1.5))
 
     # ------------------------------------------------------------ constraint bookkeeping

@@ -110,12 +110,22 @@ class Pipeline:
     (docs/training.md), so it is off by default."""
     settle_max_speed_ratio: float = math.inf
     """In settle, the ramp's speed ceiling (``RobustRamp.max_speed_ratio``; never above the robust phase's)."""
+    settle_final_desired_kl: float = 0.0
+    """In settle, the adaptive schedule's KL target falls geometrically from ``AlgoConfig.desired_kl`` to
+    this over the phase's second half (``TrainConfig.desired_kl_schedule``), so that the deployed policy
+    is where the run came to rest rather than one more full-size step (0: the target holds). 0.001 from
+    both seeds' settle starts raised the weakest push of the last five snapshots from 8.0 to 10.8 N (seed
+    0) and 10.2 to 11.0 N (seed 1) at 7-8 % less power and within 6 % in power of each other, but they
+    sped up under motor strength 0.8 (+44 / +54 % against +18 / +8 %) and fell there in 14 of 20 runs
+    against 5 (docs/training.md), so it is off by default."""
 
     def __post_init__(self):
         if self.energy_tolerance < 0 or self.min_time_between_falls_s < 0:
             raise ValueError("pipeline.energy_tolerance and pipeline.min_time_between_falls_s must be >= 0")
         if self.settle_perturbation_max_scale < 1.0 or self.settle_max_speed_ratio <= 0:
             raise ValueError("pipeline.settle_perturbation_max_scale must be >= 1 and settle_max_speed_ratio > 0")
+        if self.settle_final_desired_kl < 0:
+            raise ValueError(f"pipeline.settle_final_desired_kl must be >= 0, got {self.settle_final_desired_kl}")
         if self.energy_max_iterations < self.energy_ramp_iterations:
             raise ValueError(f"pipeline.energy_max_iterations ({self.energy_max_iterations}) is below "
                              f"energy_ramp_iterations ({self.energy_ramp_iterations}): the energy gate could never pass")
@@ -173,6 +183,10 @@ class TrainConfig:
     """(start_w, end_w, from_iteration, to_iteration): the energy threshold moves from start to end
     in equal steps between the two iterations (later with energy_limit_hold_tolerance);
     () = algo.energy_limit_w throughout."""
+    desired_kl_schedule: tuple = ()
+    """(start, end, from_iteration, to_iteration): the adaptive learning-rate schedule's KL target moves
+    geometrically from start to end between the two iterations, so the policy's steps shrink towards the
+    end of a run; () = algo.desired_kl throughout."""
     energy_limit_hold_tolerance: float = math.inf
     """With a schedule: its threshold takes its next step down only while the training energy of the
     last 10 iterations is within this fraction above the threshold and the robots fall less than
@@ -193,6 +207,9 @@ class TrainConfig:
     def __post_init__(self):
         if self.energy_limit_hold_tolerance < 0:
             raise ValueError(f"energy_limit_hold_tolerance must be >= 0, got {self.energy_limit_hold_tolerance}")
+        if self.desired_kl_schedule and (len(self.desired_kl_schedule) != 4 or min(self.desired_kl_schedule[:2]) <= 0):
+            raise ValueError(f"desired_kl_schedule is (start, end, from_iteration, to_iteration) with start, end > 0, "
+                             f"got {self.desired_kl_schedule}")
 
     def scheduled_limit_w(self, iteration: int) -> float:
         """The threshold (W) of the plain schedule at ``iteration``."""
@@ -218,6 +235,14 @@ class TrainConfig:
             return limit_w
         step_w = abs(end_w - start_w) / max(last - first, 1)
         return max(end_w, limit_w - step_w) if end_w <= start_w else min(end_w, limit_w + step_w)
+
+    def desired_kl_at(self, iteration: int) -> float:
+        """The adaptive schedule's KL target at ``iteration``."""
+        if not self.desired_kl_schedule:
+            return self.algo.desired_kl
+        start, end, first, last = self.desired_kl_schedule
+        frac = min(max((iteration - first) / max(last - first, 1e-9), 0.0), 1.0)
+        return start * (end / start) ** frac
 
     def bc_weight_at(self, iteration: int) -> float:
         if self.bc_weight <= 0 or iteration >= self.bc_until_iteration:

@@ -24,7 +24,8 @@
    ``settle_energy_threshold_j`` by the hold rule: what the constraint and the speed term measure
    comes closer to the mean action that the deployed controller takes. Optionally the gate goes on
    raising the pushes and impulses past the paper's (``settle_perturbation_max_scale``) while the speed
-   stays below ``settle_max_speed_ratio`` x the command (off by default).
+   stays below ``settle_max_speed_ratio`` x the command, and the policy's steps may shrink over its second
+   half (``settle_final_desired_kl``); both off by default.
 
 Every phase change is appended to phases.json (phase, reason, iteration, what was measured) and
 the exact resume state at the change is kept in snapshots/PHASE-itNNNNN/;
@@ -126,8 +127,11 @@ def next_phase_config(cfg, phase: str, rows: list[dict]):
         ramp = cfg.robust_ramp  # settle never loosens the robust phase's ramp
         ramp = dataclasses.replace(ramp, perturbation_max_scale=max(ramp.perturbation_max_scale, p.settle_perturbation_max_scale),
                                    max_speed_ratio=min(ramp.max_speed_ratio, p.settle_max_speed_ratio))
-        cfg = dataclasses.replace(cfg, robust_ramp=ramp)
-        end_w, first = p.settle_energy_threshold_j / env.episode_length_s, int(rows[-1]["iteration"]) if rows else 0
+        first, cfg = int(rows[-1]["iteration"]) if rows else 0, dataclasses.replace(cfg, robust_ramp=ramp)
+        if p.settle_final_desired_kl > 0:
+            cfg = dataclasses.replace(cfg, desired_kl_schedule=(algo.desired_kl, p.settle_final_desired_kl,
+                                                                first + p.settle_iterations // 2, first + p.settle_iterations))
+        end_w = p.settle_energy_threshold_j / env.episode_length_s
         if algo.algo == "ppo" or end_w >= algo.energy_limit_w:
             return dataclasses.replace(cfg, algo=algo)
         return dataclasses.replace(cfg, algo=dataclasses.replace(algo, energy_limit_w=end_w),

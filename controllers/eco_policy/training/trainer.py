@@ -253,6 +253,7 @@ class Trainer:
         stats.update(self.estimator_errors(batch))
         self.recent_rows = (self.recent_rows + [(stats["energy_cost_w"], stats["fall_rate"])])[-GATE_WINDOW:]
         self.learner.energy_limit_w = self.cfg.next_limit_w(self.iteration, self.learner.energy_limit_w, self.recent_rows)
+        self.learner.desired_kl = self.cfg.desired_kl_at(self.iteration)
         frozen = self.iteration < self.cfg.critic_warmup_iterations
         if self.cfg.init_from and self.iteration == self.cfg.critic_warmup_iterations:
             self.learner.restart_actor(self.cfg.actor_start_lr)
