@@ -1,6 +1,7 @@
 """The training-wheels curriculum: assist wrench, bounded residual, gate, resume, refusal."""
 
 import csv
+import dataclasses
 import math
 
 import numpy as np
@@ -228,6 +229,20 @@ def test_past_the_ceiling_of_r_only_the_pushes_and_impulses_go_on_growing_and_ba
     assert C.perturbation_scale(levels[-1], cfg) == pytest.approx(2.0)
     level = C.next_robust_scale(0.7, falling, cfg)  # falls: the extra push size goes before r does
     assert (C.robust_scale(level, cfg), C.perturbation_scale(level, cfg)) == pytest.approx((0.5, 1.2))
+
+
+def test_a_lead_brings_the_pushes_past_the_paper_while_r_still_ramps():
+    cfg = C.RobustRamp(step=0.1, max_scale=0.5, perturbation_max_scale=2.5, perturbation_lead=2.5)
+    assert C.perturbation_scale(0.2, cfg) == pytest.approx(1.0)  # the paper's size at r = 0.2
+    assert C.perturbation_scale(0.4, cfg) == pytest.approx(2.0)
+    assert C.perturbation_scale(0.5, cfg) == pytest.approx(2.5)
+    assert C.ramp_ceiling(cfg) == pytest.approx(0.5)  # nothing left to ramp once r is at its ceiling
+    good = C.GateStats(245.76, 0, 1e3, 0.5, 0.9)
+    assert C.next_robust_scale(0.5, good, cfg) == pytest.approx(0.5)
+    half = dataclasses.replace(cfg, perturbation_lead=1.25)
+    assert C.ramp_ceiling(half) == pytest.approx(1.0) and C.perturbation_scale(1.0, half) == pytest.approx(2.5)
+    with pytest.raises(ValueError, match="perturbation_lead"):
+        C.RobustRamp(perturbation_lead=0.5)
 
 
 def test_above_the_speed_ceiling_only_the_extra_push_size_backs_off():

@@ -137,6 +137,12 @@ class RobustRamp:
     """Once r is at ``max_scale``, each iteration that passes the gate goes on raising the push and
     velocity-impulse magnitudes by ``step / max_scale`` of their configured size, up to this multiple
     of it (the randomization and noise stay at ``max_scale``); 1: they stop with r."""
+    perturbation_lead: float = 1.0
+    """The push and impulse scale runs this many times ahead of level / ``max_scale`` (at most
+    ``perturbation_max_scale``): with 2.5 and ``perturbation_max_scale`` 2.5 they reach 2.5 x the paper's
+    where r reaches ``max_scale``; 1: they follow r and grow past it only once r is there. Without a lead,
+    seed 0's r stayed at 0.40-0.49 for the last 300 robust iterations, so the ramp past the paper's never
+    began (docs/training.md, arm P)."""
     max_speed_ratio: float = math.inf
     """Gate: at most this mean forward speed / command. Above it the level drops by ``step``, but not
     below ``max_scale``: only the push size past the configured one goes (pushes ramped to 2.1 x the
@@ -146,10 +152,15 @@ class RobustRamp:
     with ``step`` 0, r stays where it starts and the multipliers work at any r (nominal-physics ECO
     runs, r = 0, otherwise had no constraint at all)."""
 
+    def __post_init__(self):
+        if self.perturbation_lead < 1.0:
+            raise ValueError(f"robust_ramp.perturbation_lead must be >= 1 (the pushes at least follow r), "
+                             f"got {self.perturbation_lead}")
+
 
 def ramp_ceiling(cfg: RobustRamp) -> float:
     """Highest ramp level: r = ``max_scale`` with the pushes and impulses at ``perturbation_max_scale``."""
-    return cfg.max_scale * max(1.0, cfg.perturbation_max_scale)
+    return cfg.max_scale * max(1.0, cfg.perturbation_max_scale / cfg.perturbation_lead)
 
 
 def robust_scale(level: float, cfg: RobustRamp) -> float:
@@ -158,9 +169,11 @@ def robust_scale(level: float, cfg: RobustRamp) -> float:
 
 
 def perturbation_scale(level: float, cfg: RobustRamp) -> float:
-    """Scale of the push and impulse magnitudes at ramp level ``level``: level / max_scale, at most
-    ``perturbation_max_scale`` (1 until r reaches ``max_scale``)."""
-    return min(max(1.0, cfg.perturbation_max_scale), level / cfg.max_scale) if cfg.max_scale > 0 else 1.0
+    """Scale of the push and impulse magnitudes at ramp level ``level``: perturbation_lead x level /
+    max_scale, at most ``perturbation_max_scale`` (at most 1 until r reaches ``max_scale`` without a lead)."""
+    if cfg.max_scale <= 0:
+        return 1.0
+    return min(max(1.0, cfg.perturbation_max_scale), cfg.perturbation_lead * level / cfg.max_scale)
 
 
 def next_robust_scale(scale: float, stats: GateStats, cfg: RobustRamp) -> float:
