@@ -141,8 +141,8 @@ class RobustRamp:
     """The push and impulse scale runs this many times ahead of level / ``max_scale`` (at most
     ``perturbation_max_scale``): with 2.5 and ``perturbation_max_scale`` 2.5 they reach 2.5 x the paper's
     where r reaches ``max_scale``; 1: they follow r and grow past it only once r is there. Without a lead,
-    seed 0's r stayed at 0.40-0.49 for the last 300 robust iterations, so the ramp past the paper's never
-    began (docs/training.md, arm P)."""
+    arm P's seed 0 reached r = 0.5 only in the settle phase (iteration ~1770), so the ramp past the paper's
+    had not begun in its 500 robust iterations (docs/training.md, arm P)."""
     max_speed_ratio: float = math.inf
     """Gate: at most this mean forward speed / command. Above it the level drops by ``step``, but not
     below ``max_scale``: only the push size past the configured one goes (pushes ramped to 2.1 x the
