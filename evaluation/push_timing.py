@@ -5,7 +5,8 @@
 The push sweep (:mod:`evaluation.push`) finds the largest push at the two lift-off moments. This
 asks the question the other way round: for each controller and force, a push of --duration s in
 --direction deg starts at each of --starts times evenly spread over one --cycle s after the
-warm-up, every trial its own episode from the same seeded start. A gait that survives at some
+warm-up: the seeded walk to each start is simulated once, and every force is tried from a snapshot
+there (simulator and controller state, as in the sweep). A gait that survives at some
 starts and falls at others is caught by timing; one that falls at every start by the push's
 size. Survival as in the sweep: no fall within 3 s after the push ends. Prints one row per
 controller and force ('.' survived, 'F' fell) and writes timing.csv and timing.md atomically.
@@ -75,37 +76,44 @@ class TimingSettings:
 @dataclass(frozen=True)
 class Trial:
     controller: str
-    force_n: float
     start_s: float
     settings: TimingSettings
 
 
-def survives(trial: Trial) -> bool:
-    """One episode: walk, push at ``trial.start_s``, then no fall for SURVIVAL_S after the push ends."""
+def survives(trial: Trial) -> tuple[bool, ...]:
+    """Walk once to ``trial.start_s`` and snapshot there; from the snapshot, one push per force: no fall
+    for SURVIVAL_S after the push ends (per force, in ``settings.forces_n`` order)."""
     from controllers.registry import make
     from sim.harness import EpisodeConfig, VelocityCommand, run_episode
     from sim.pushes import PushSpec
 
     s = trial.settings
-    push = PushSpec(force_n=trial.force_n, direction_deg=s.direction_deg, duration_s=s.duration_s, at_s=trial.start_s)
-    config = EpisodeConfig(duration_s=trial.start_s + s.duration_s + SURVIVAL_S, pushes=(push,), seed=s.seed,
-                           command=VelocityCommand.constant(s.speed_mps), init_joint_noise_rad=0.0)
-    result = run_episode(make(trial.controller), config)
-    if result.failed:
-        raise RuntimeError(f"{trial.controller}: {result.error}")
-    return not result.fell
+
+    def config(force_n: float) -> EpisodeConfig:
+        push = PushSpec(force_n=force_n, direction_deg=s.direction_deg, duration_s=s.duration_s, at_s=trial.start_s)
+        return EpisodeConfig(duration_s=trial.start_s + s.duration_s + SURVIVAL_S, pushes=(push,), seed=s.seed,
+                             command=VelocityCommand.constant(s.speed_mps), init_joint_noise_rad=0.0)
+
+    walk = run_episode(make(trial.controller), config(0.0), snapshot_on_push=True)
+    if walk.failed or walk.snapshot is None:
+        raise RuntimeError(f"{trial.controller}: could not walk to {trial.start_s:g} s ({walk.error or 'fell'})")
+    results = [run_episode(None, config(f), start=walk.snapshot) for f in s.forces_n]
+    for r in results:
+        if r.failed:
+            raise RuntimeError(f"{trial.controller}: {r.error}")
+    return tuple(not r.fell for r in results)
 
 
 def run_timing(settings: TimingSettings) -> tuple[Path, list[dict]]:
     """Every (controller, force, start) trial: the output folder and one row per trial (timing.csv, timing.md)."""
     controller_fingerprints(settings.controllers)
     out = output_folder(settings.out, "push_timing")
-    trials = [Trial(c, f, t, settings) for c in settings.controllers for f in settings.forces_n
-              for t in settings.start_times_s]
-    survived = run_parallel(survives, trials, jobs=settings.jobs, desc="push timing", unit="trial")
-    rows = [{"controller": split_label(t.controller)[0], "force_n": t.force_n, "start_s": round(t.start_s, 4),
-             "phase": round((t.start_s - settings.warmup_s) / settings.cycle_s, 4), "survived": ok}
-            for t, ok in zip(trials, survived)]
+    trials = [Trial(c, t, settings) for c in settings.controllers for t in settings.start_times_s]
+    survived = run_parallel(survives, trials, jobs=settings.jobs, desc="push timing", unit="start")
+    by_start = {(t.controller, t.start_s): dict(zip(settings.forces_n, oks)) for t, oks in zip(trials, survived)}
+    rows = [{"controller": split_label(c)[0], "force_n": f, "start_s": round(t, 4),
+             "phase": round((t - settings.warmup_s) / settings.cycle_s, 4), "survived": by_start[c, t][f]}
+            for c in settings.controllers for f in settings.forces_n for t in settings.start_times_s]
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=list(rows[0]))
     writer.writeheader()
