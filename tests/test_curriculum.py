@@ -255,3 +255,16 @@ def test_above_the_speed_ceiling_only_the_extra_push_size_backs_off():
     assert C.next_robust_scale(0.8, on_command, cfg) == pytest.approx(0.9)
     assert C.next_robust_scale(0.8, fast, C.RobustRamp(step=0.1, max_scale=0.5, perturbation_max_scale=2.0,
                                                        min_time_between_falls_s=10.0)) == pytest.approx(0.9)
+
+
+def test_the_speed_guard_integrates_the_excess_over_the_ceiling_and_lets_go_below_it():
+    cfg = C.RobustRamp(max_speed_ratio=1.1, speed_guard_gain=0.5, speed_guard_max=0.3)
+    assert C.next_speed_guard(0.0, 1.3, cfg) == pytest.approx(0.1)
+    assert C.next_speed_guard(0.1, 1.2, cfg) == pytest.approx(0.15)
+    assert C.next_speed_guard(0.25, 1.5, cfg) == pytest.approx(0.3)  # at most speed_guard_max
+    assert C.next_speed_guard(0.15, 1.0, cfg) == pytest.approx(0.1)  # below the ceiling it falls again ...
+    assert C.next_speed_guard(0.02, 0.8, cfg) == 0.0  # ... to 0 at the lowest
+    assert C.next_speed_guard(0.2, 1.5, C.RobustRamp(speed_guard_gain=0.5)) == 0.2  # no ceiling: nothing to guard
+    assert C.next_speed_guard(0.2, 1.5, C.RobustRamp(max_speed_ratio=1.1)) == 0.2  # off
+    with pytest.raises(ValueError, match="speed_guard"):
+        C.RobustRamp(speed_guard_gain=-1.0)

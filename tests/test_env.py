@@ -166,6 +166,25 @@ def test_a_push_longer_than_a_policy_step_is_held_with_its_impulse():
         env.close()
 
 
+def test_a_steady_force_is_drawn_per_episode_held_and_moves_the_robot_its_way():
+    pert = Perturbations(push_interval_s=None, impulse_interval_s=None, steady_force_n=4.0)
+    env = BruceVecEnv(EnvConfig(num_envs=4, **{**QUIET, "perturbations": pert}), seed=2)
+    env.perturbation_scale = 0.5
+    env.reset()
+    drawn = env.steady_force.copy()
+    assert np.all(np.abs(drawn) <= 2.0) and np.all(drawn != 0)  # within +-scale x steady_force_n per axis
+    env.steady_force[:] = [[3.0, 0.0], [-3.0, 0.0], [0.0, 3.0], [0.0, -3.0]]
+    col = env.model.nu + 6 * env.base_body
+    ctrl = env._controls(env.joint_targets(np.zeros((4, 10))), False, False, True)
+    np.testing.assert_allclose(ctrl[:, :, col : col + 2], np.repeat(env.steady_force[:, None], env.cfg.substeps, 1))
+    for _ in range(30):
+        env.step(np.zeros((4, 10)))
+    vel = env.state[:, env.sl_qvel][:, env.index.base_linvel][:, :2]
+    assert vel[0, 0] > 0.02 and vel[1, 0] < -0.02 and vel[2, 1] > 0.02 and vel[3, 1] < -0.02
+    np.testing.assert_array_equal(env.steady_force[:, 0], [3.0, -3.0, 0.0, 0.0])  # held through the episode
+    env.close()
+
+
 def test_the_electrical_energy_model_costs_what_the_metrics_say():
     from controllers.eco_policy.training.env import step_energy_cost_w
     from sim.metrics import electrical_power, motor_power

@@ -9,6 +9,7 @@ import pytest
 from controllers.eco_policy.train import main as train_main
 from controllers.eco_policy.training.config import Pipeline, TrainConfig, config_from_dict
 from controllers.eco_policy.training.pipeline import PHASES, gate_passed, next_phase_config
+from controllers.eco_policy.training.randomization import Randomization
 from tests.test_train import TIMING, rows
 
 TINY = ["--num-envs", "16", "--steps-per-env", "8", "--actor-hidden", "32", "32", "--critic-hidden", "32", "32",
@@ -200,3 +201,17 @@ def test_settle_may_shrink_the_steps_over_its_second_half():
         Pipeline(settle_final_desired_kl=-1.0)
     with pytest.raises(ValueError, match="desired_kl_schedule"):
         TrainConfig(desired_kl_schedule=(0.01, 0.0, 0, 10))
+
+
+def test_settle_may_widen_the_payload_and_motor_strength_ranges():
+    cfg = TrainConfig(pipeline=Pipeline(settle_payload_kg=(-1.0, 2.0), settle_motor_strength=(0.6, 1.2)))
+    robust = next_phase_config(cfg, "robust", [])
+    settle = next_phase_config(robust, "settle", [{"iteration": 10}])
+    assert robust.env.randomization.payload_kg == Randomization.payload_kg  # the robust phase keeps the paper's
+    assert (settle.env.randomization.payload_kg, settle.env.randomization.motor_strength) == ((-1.0, 2.0), (0.6, 1.2))
+    assert settle.env.randomization.floor_friction == robust.env.randomization.floor_friction
+    plain = next_phase_config(next_phase_config(TrainConfig(), "robust", []), "settle", [{"iteration": 10}])
+    assert plain.env.randomization == robust.env.randomization
+    for bad in (dict(settle_payload_kg=(1.0, -1.0)), dict(settle_motor_strength=(0.0, 1.2))):
+        with pytest.raises(ValueError, match="settle_"):
+            Pipeline(**bad)

@@ -113,6 +113,34 @@ def test_resume_can_start_the_robust_phase_and_records_it(tmp_path):
     assert [r["iteration"] for r in rows(out / "progress.csv")] == ["1", "2"]
 
 
+def test_the_speed_guard_weighs_the_speed_term_up_while_too_fast_and_resumes(tmp_path):
+    guarded = ["--algo", "eco", "--seed", "3", "--recipe", "single", "--robust", "--no-curriculum",
+               "--reward-scale", "tracking_mean_vel=6", "--robust-gate-max-speed-ratio", "-1",
+               "--robust-ramp.speed-guard-gain", "0.5", "--robust-ramp.speed-guard-max", "100", *SMALL]
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert train_main([*guarded, "--iterations", "3", "--out", str(full)]) == 0
+    assert train_main([*guarded, "--iterations", "2", "--out", str(part)]) == 0
+    assert train_main(["--resume", str(part), "--iterations", "3", "--no-progress"]) == 0
+    log = rows(full / "progress.csv")
+    guard = [float(r["speed_guard"]) for r in log]
+    assert guard[0] == 0.0  # the first iteration trains at the configured scale
+    for i in (1, 2):  # then g grows by gain x (speed ratio - ceiling) of the iteration before
+        assert guard[i] == pytest.approx(guard[i - 1] + 0.5 * (float(log[i - 1]["speed_ratio"]) + 1.0), rel=1e-6)
+    assert [float(r["speed_guard"]) for r in rows(part / "progress.csv")] == pytest.approx(guard, rel=1e-6)
+    assert float(rows(part / "progress.csv")[2]["reward_per_step"]) == pytest.approx(float(log[2]["reward_per_step"]), rel=1e-6)
+    import json
+
+    from controllers.eco_policy.training.config import config_from_dict
+    from controllers.eco_policy.training.trainer import Trainer
+
+    trainer = Trainer(config_from_dict(json.loads((full / "config.json").read_text())), full, resume=True)
+    g = trainer.speed_guard
+    assert g == pytest.approx(guard[2] + 0.5 * (float(log[2]["speed_ratio"]) + 1.0), rel=1e-6)
+    trainer.step()
+    assert trainer.env.scales["tracking_mean_vel"] == pytest.approx(6.0 * (1.0 + g))
+    trainer.env.close()
+
+
 def test_init_from_starts_the_actor_warms_the_critic_and_checks_the_spec(tmp_path, capsys):
     start = tmp_path / "start"
     assert train_main(["--algo", "ppo", "--iterations", "1", "--no-curriculum", "--out", str(start), *SMALL]) == 0

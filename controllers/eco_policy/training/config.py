@@ -119,7 +119,21 @@ class Pipeline:
     sped up under motor strength 0.8 (+44 / +54 % against +18 / +8 %) and fell there in 14 of 20 runs
     against 5 (docs/training.md), so it is off by default."""
 
+    settle_payload_kg: tuple | None = None
+    """In settle, the payload range (kg, at r = 1 as ``Randomization.payload_kg``, so r = 0.5 draws half of it;
+    None: the robust phase's). (-1, 2) with ``settle_motor_strength`` (0.6, 1.2), i.e. -0.5..+1 kg and 0.8..1.1 at
+    r = 0.5, took seed 0's snapshots to within 4 % of the command on average and their motor-strength-0.8 speed
+    error from +18 % to 0 % (docs/training.md, arm W); off by default until both seeds have it."""
+    settle_motor_strength: tuple | None = None
+    """In settle, the range of the factor on the leg motors' torque (at r = 1; None: the robust phase's)."""
+
     def __post_init__(self):
+        for name in ("settle_payload_kg", "settle_motor_strength"):
+            bounds = getattr(self, name)
+            if bounds is not None and (len(bounds) != 2 or not bounds[0] <= bounds[1]):
+                raise ValueError(f"pipeline.{name} must be two numbers lo <= hi, got {bounds}")
+        if self.settle_motor_strength is not None and self.settle_motor_strength[0] <= 0:
+            raise ValueError(f"pipeline.settle_motor_strength must be positive, got {self.settle_motor_strength}")
         if self.energy_tolerance < 0 or self.min_time_between_falls_s < 0:
             raise ValueError("pipeline.energy_tolerance and pipeline.min_time_between_falls_s must be >= 0")
         if self.settle_perturbation_max_scale < 1.0 or self.settle_max_speed_ratio <= 0:

@@ -147,6 +147,14 @@ class RobustRamp:
     """Gate: at most this mean forward speed / command. Above it the level drops by ``step``, but not
     below ``max_scale``: only the push size past the configured one goes (pushes ramped to 2.1 x the
     paper's sped the lean gait up to 1.22 x the command in training and +27..+39 % in the harness)."""
+    speed_guard_gain: float = 0.0
+    """The speed guard, which acts on the policy where the ceiling above acts only on the ramp: each iteration
+    its multiplier g grows by this x (speed / command - ``max_speed_ratio``), kept within [0,
+    ``speed_guard_max``], and the gait-cycle speed term's scale is (1 + g) x its configured one, so the term
+    weighs more for as long as the gait walks faster than the ceiling (0: off; only with a finite ceiling).
+    Under arm P's ceiling alone the lean gait walked at 1.1-1.3 x the command (docs/training.md)."""
+    speed_guard_max: float = 3.0
+    """Largest speed-guard multiplier g (the speed term at most (1 + g) x its scale)."""
     hold_multipliers: bool = True
     """ECO's Lagrange multipliers hold while r ramps towards ``max_scale`` (as while the training wheels are on);
     with ``step`` 0, r stays where it starts and the multipliers work at any r (nominal-physics ECO
@@ -156,6 +164,9 @@ class RobustRamp:
         if self.perturbation_lead < 1.0:
             raise ValueError(f"robust_ramp.perturbation_lead must be >= 1 (the pushes at least follow r), "
                              f"got {self.perturbation_lead}")
+        if self.speed_guard_gain < 0 or self.speed_guard_max < 0:
+            raise ValueError(f"robust_ramp.speed_guard_gain and speed_guard_max must be >= 0, got "
+                             f"{self.speed_guard_gain} and {self.speed_guard_max}")
 
 
 def ramp_ceiling(cfg: RobustRamp) -> float:
@@ -188,3 +199,11 @@ def next_robust_scale(scale: float, stats: GateStats, cfg: RobustRamp) -> float:
     if stats.speed_ratio > cfg.max_speed_ratio:
         return max(min(scale, cfg.max_scale), scale - cfg.step)
     return scale
+
+
+def next_speed_guard(guard: float, speed_ratio: float, cfg: RobustRamp) -> float:
+    """The speed guard's multiplier after an iteration that walked at ``speed_ratio`` x the command: an
+    integral on the excess over ``max_speed_ratio`` (it falls again while the gait is below it)."""
+    if cfg.speed_guard_gain <= 0 or not math.isfinite(cfg.max_speed_ratio) or not math.isfinite(speed_ratio):
+        return guard
+    return min(cfg.speed_guard_max, max(0.0, guard + cfg.speed_guard_gain * (speed_ratio - cfg.max_speed_ratio)))

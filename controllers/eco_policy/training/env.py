@@ -212,6 +212,8 @@ class BruceVecEnv:
         self.push_torque = np.zeros((n, 3))
         self.push_left_s = 0.0
         """Time left of the push in progress (s; pushes longer than a policy step are held)."""
+        self.steady_force = np.zeros((n, 2))
+        """Each robot's steady horizontal force on the base in this episode (N, world frame; Perturbations.steady_force_n)."""
         self.friction = np.ones(n)
         self.ground_gradient = np.zeros((n, 2))
         """(dh/dx, dh/dy) of each robot's floor plane (terrain randomization; 0 = level)."""
@@ -312,6 +314,8 @@ class BruceVecEnv:
             self.delay_substeps[ids] = 0
         bias = self.robust_scale * cfg.noise.euler_bias_rad
         self.euler_bias[ids] = self.rng.uniform(-bias, bias, (k, 2)) if bias > 0 else 0.0
+        steady = self.perturbation_scale * cfg.perturbations.steady_force_n
+        self.steady_force[ids] = self.rng.uniform(-steady, steady, (k, 2)) if steady > 0 else 0.0
 
     # ------------------------------------------------------------------ stepping
     def phase(self) -> np.ndarray:
@@ -336,22 +340,25 @@ class BruceVecEnv:
         return assist_wrench(tilt_axis, ang_vel_world, vel_error, self.mass, self.assist_scale,
                              self.cfg.assist)
 
-    def _controls(self, targets: np.ndarray, push: bool, assist: bool) -> np.ndarray:
+    def _controls(self, targets: np.ndarray, push: bool, assist: bool, steady: bool = False) -> np.ndarray:
         """Per-substep controls: leg targets (with the action delay), arm targets, and, with a
-        push or the assist, the applied wrench on the base (one path for both)."""
+        push, the assist or a steady force, the applied wrench on the base (one path for all)."""
         n, sub, m = self.num_envs, self.cfg.substeps, self.model
-        width = m.nu + (6 * m.nbody if push or assist else 0)
+        wrench = push or assist or steady
+        width = m.nu + (6 * m.nbody if wrench else 0)
         ctrl = np.empty((n, sub, width))
         late = np.arange(sub)[None, :] >= self.delay_substeps[:, None]  # (n, sub): new target applies
         ctrl[:, :, self.index.leg_act] = np.where(late[:, :, None], targets[:, None, :], self.targets[:, None, :])
         ctrl[:, :, self.index.arm_act] = self.arm_ctrl
-        if push or assist:
+        if wrench:
             ctrl[:, :, m.nu:] = 0.0
             col = m.nu + 6 * self.base_body
             if assist:
                 force, torque = self.assist()
                 ctrl[:, :, col : col + 3] = force[:, None, :]
                 ctrl[:, :, col + 3 : col + 6] = torque[:, None, :]
+            if steady:
+                ctrl[:, :, col : col + 2] += self.steady_force[:, None, :]
         if push:
             duration_s, dt = self.cfg.perturbations.push_duration_s, self.cfg.physics_dt_s
             n_total = max(1, int(round(duration_s / dt)))
@@ -392,15 +399,15 @@ class BruceVecEnv:
             self.state[:, lin.start : lin.start + 2] += self.rng.uniform(-pert.impulse_lin_mps, pert.impulse_lin_mps, (n, 2))
             self.state[:, self.sl_base_angvel] += self.rng.uniform(-pert.impulse_ang_radps, pert.impulse_ang_radps, (n, 3))
 
-        assist = self.assist_scale > 0
-        ctrl = self._controls(targets, push, assist)
+        assist, steady = self.assist_scale > 0, bool(self.steady_force.any())
+        ctrl = self._controls(targets, push, assist, steady)
         self.push_left_s = max(0.0, self.push_left_s - cfg.policy_dt_s)
         start = time.perf_counter()
         sub = cfg.substeps
         states, sens = np.empty((n, sub, self.nstate)), np.empty((n, sub, self.model.nsensordata))
         # shapes and types are this class's own: skip the wrapper's checks of each of the N models
         self._rollout.rollout(self.models, self.datas, np.ascontiguousarray(self.state), ctrl,
-                              control_spec=PUSH_CONTROL_SPEC if push or assist else CONTROL_SPEC, skip_checks=True,
+                              control_spec=PUSH_CONTROL_SPEC if push or assist or steady else CONTROL_SPEC, skip_checks=True,
                               nstep=sub, state=states, sensordata=sens)
         self.physics_s += time.perf_counter() - start
         self.state = states[:, -1].copy()
@@ -496,7 +503,8 @@ class BruceVecEnv:
         qvel = self.state[rows][:, self.sl_qvel]
         yaw = rpy[:, 2]
         critic = critic_frame(frame_clean, to_heading_frame(yaw, qvel[:, self.index.base_linvel]), yaw,
-                              self.push_force[rows], self.push_torque[rows], self.friction[rows], self.mass[rows],
+                              self.push_force[rows] + np.pad(self.steady_force[rows], ((0, 0), (0, 1))),
+                              self.push_torque[rows], self.friction[rows], self.mass[rows],
                               spec.stance_mask(self.phase()[rows]),
                               self.contact_prev[rows].astype(float))
         return np.clip(critic, -self.cfg.obs_clip, self.cfg.obs_clip).astype(np.float32)
@@ -520,7 +528,7 @@ class BruceVecEnv:
     # ------------------------------------------------------------------ exact resume
     _BUFFERS = ("state", "episode_step", "global_step", "commands", "actions", "actions_prev", "actions_prev2",
                 "targets", "delay_substeps", "euler_bias", "air_time", "contact_prev", "qd_prev", "vel_prev",
-                "mean_vel_xy", "push_force", "push_torque", "push_left_s", "friction", "mass", "obs_hist", "critic_hist", "reference_scale",
+                "mean_vel_xy", "push_force", "push_torque", "push_left_s", "steady_force", "friction", "mass", "obs_hist", "critic_hist", "reference_scale",
                 "assist_scale", "robust_scale", "perturbation_scale")
     _MODEL_FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "geom_solref", "dof_frictionloss",
                      "dof_armature", "actuator_gainprm", "actuator_biasprm")

@@ -25,7 +25,8 @@
    comes closer to the mean action that the deployed controller takes. Optionally the gate goes on
    raising the pushes and impulses past the paper's (``settle_perturbation_max_scale``) while the speed
    stays below ``settle_max_speed_ratio`` x the command, and the policy's steps may shrink over its second
-   half (``settle_final_desired_kl``); both off by default.
+   half (``settle_final_desired_kl``) and the payload and motor-strength ranges may widen
+   (``settle_payload_kg``, ``settle_motor_strength``); all off by default.
 
 Every phase change is appended to phases.json (phase, reason, iteration, what was measured) and
 the exact resume state at the change is kept in snapshots/PHASE-itNNNNN/;
@@ -128,6 +129,11 @@ def next_phase_config(cfg, phase: str, rows: list[dict]):
         ramp = dataclasses.replace(ramp, perturbation_max_scale=max(ramp.perturbation_max_scale, p.settle_perturbation_max_scale),
                                    max_speed_ratio=min(ramp.max_speed_ratio, p.settle_max_speed_ratio))
         first, cfg = int(rows[-1]["iteration"]) if rows else 0, dataclasses.replace(cfg, robust_ramp=ramp)
+        wider = {k: tuple(float(x) for x in v) for k, v in (("payload_kg", p.settle_payload_kg), ("motor_strength", p.settle_motor_strength))
+                 if v is not None}
+        if wider:
+            env = dataclasses.replace(env, randomization=dataclasses.replace(env.randomization, **wider))
+            cfg = dataclasses.replace(cfg, env=env)
         if p.settle_final_desired_kl > 0:
             cfg = dataclasses.replace(cfg, desired_kl_schedule=(algo.desired_kl, p.settle_final_desired_kl,
                                                                 first + p.settle_iterations // 2, first + p.settle_iterations))

@@ -76,6 +76,10 @@ class Perturbations:
     """Largest horizontal velocity change per axis of an impulse (m/s)."""
     impulse_ang_radps: float = 0.4
     """Largest angular velocity change per axis of an impulse (rad/s)."""
+    steady_force_n: float = 0.0
+    """Largest steady horizontal force on the base per axis (N), drawn for each episode at its start and held
+    through it: a wind or a towed load (not in the paper; 0: none). The lean gait fell within 1.3 s of its
+    start in a 2 N headwind from t = 0, pitching backwards without a step (docs/training.md)."""
 
     @staticmethod
     def off() -> "Perturbations":
@@ -116,4 +120,5 @@ def scaled_perturbations(pert: Perturbations, scale: float) -> Perturbations:
     if scale == 1.0:
         return pert
     return dataclasses.replace(pert, push_force_n=scale * pert.push_force_n, push_torque_nm=scale * pert.push_torque_nm,
-                               impulse_lin_mps=scale * pert.impulse_lin_mps, impulse_ang_radps=scale * pert.impulse_ang_radps)
+                               impulse_lin_mps=scale * pert.impulse_lin_mps, impulse_ang_radps=scale * pert.impulse_ang_radps,
+                               steady_force_n=scale * pert.steady_force_n)
