@@ -122,8 +122,9 @@ class Pipeline:
     settle_payload_kg: tuple | None = None
     """In settle, the payload range (kg, at r = 1 as ``Randomization.payload_kg``, so r = 0.5 draws half of it;
     None: the robust phase's). (-1, 2) with ``settle_motor_strength`` (0.6, 1.2), i.e. -0.5..+1 kg and 0.8..1.1 at
-    r = 0.5, took seed 0's snapshots to within 4 % of the command on average and their motor-strength-0.8 speed
-    error from +18 % to 0 % (docs/training.md, arm W); off by default until both seeds have it."""
+    r = 0.5, kept both seeds on the command with weaker motors (motor strength 0.8: 0 / -3 % against +18 / +8 %)
+    but left seed 1 falling there and in the headwind as often or more, 29 % apart in power (docs/training.md,
+    arm W), so it is off by default."""
     settle_motor_strength: tuple | None = None
     """In settle, the range of the factor on the leg motors' torque (at r = 1; None: the robust phase's)."""
 
