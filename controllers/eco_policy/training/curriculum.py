@@ -152,7 +152,9 @@ class RobustRamp:
     its multiplier g grows by this x (speed / command - ``max_speed_ratio``), kept within [0,
     ``speed_guard_max``], and the gait-cycle speed term's scale is (1 + g) x its configured one, so the term
     weighs more for as long as the gait walks faster than the ceiling (0: off; only with a finite ceiling).
-    Under arm P's ceiling alone the lean gait walked at 1.1-1.3 x the command (docs/training.md)."""
+    Gain 0.5 from arm P's settle start took the training speed from 1.21 to 0.86 x the command and let the pushes
+    grow to 1.85 x the paper's, but its snapshots walked 14 % slow and fell in every headwind run (docs/training.md,
+    arm PG), so it is off by default."""
     speed_guard_max: float = 3.0
     """Largest speed-guard multiplier g (the speed term at most (1 + g) x its scale)."""
     hold_multipliers: bool = True
