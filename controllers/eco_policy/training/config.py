@@ -118,7 +118,6 @@ class Pipeline:
     0) and 10.2 to 11.0 N (seed 1) at 7-8 % less power and within 6 % in power of each other, but they
     sped up under motor strength 0.8 (+44 / +54 % against +18 / +8 %) and fell there in 14 of 20 runs
     against 5 (docs/training.md), so it is off by default."""
-
     settle_payload_kg: tuple | None = None
     """In settle, the payload range (kg, at r = 1 as ``Randomization.payload_kg``, so r = 0.5 draws half of it;
     None: the robust phase's). (-1, 2) with ``settle_motor_strength`` (0.6, 1.2), i.e. -0.5..+1 kg and 0.8..1.1 at

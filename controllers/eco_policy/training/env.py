@@ -407,7 +407,8 @@ class BruceVecEnv:
         states, sens = np.empty((n, sub, self.nstate)), np.empty((n, sub, self.model.nsensordata))
         # shapes and types are this class's own: skip the wrapper's checks of each of the N models
         self._rollout.rollout(self.models, self.datas, np.ascontiguousarray(self.state), ctrl,
-                              control_spec=PUSH_CONTROL_SPEC if push or assist or steady else CONTROL_SPEC, skip_checks=True,
+                              control_spec=PUSH_CONTROL_SPEC if ctrl.shape[-1] > self.model.nu else CONTROL_SPEC,
+                              skip_checks=True,
                               nstep=sub, state=states, sensordata=sens)
         self.physics_s += time.perf_counter() - start
         self.state = states[:, -1].copy()
