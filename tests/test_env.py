@@ -185,6 +185,43 @@ def test_a_steady_force_is_drawn_per_episode_held_and_moves_the_robot_its_way():
     env.close()
 
 
+def test_a_start_force_acts_only_over_the_episodes_first_seconds():
+    pert = Perturbations(push_interval_s=None, impulse_interval_s=None, steady_force_n=4.0, steady_force_duration_s=0.05)
+    env = BruceVecEnv(EnvConfig(num_envs=2, **{**QUIET, "perturbations": pert, "spread_episode_starts": False}), seed=2)
+    env.reset()
+    drawn = env.steady_force.copy()
+    col = env.model.nu + 6 * env.base_body
+    acting = []
+    for _ in range(8):
+        acting.append(env.steady_force_now().copy())
+        ctrl = env._controls(env.joint_targets(np.zeros((2, 10))), False, False, True)
+        np.testing.assert_allclose(ctrl[:, 0, col : col + 2], acting[-1])
+        env.step(np.zeros((2, 10)))
+    steps = round(0.05 / env.cfg.policy_dt_s)
+    np.testing.assert_array_equal(acting[:steps], np.repeat(drawn[None], steps, 0))
+    assert not np.any(acting[steps:])
+    np.testing.assert_array_equal(env.steady_force, drawn)  # drawn once per episode
+    env.close()
+
+
+def test_an_initial_drift_is_drawn_per_episode_within_the_ramped_range_and_off_by_default():
+    quiet = dict(QUIET, randomization=dataclasses.replace(Randomization.off(), init_base_velocity_mps=0.2))
+    env = BruceVecEnv(EnvConfig(num_envs=64, **quiet), seed=3)
+    env.robust_scale = 0.5
+    env.reset()
+    drift = env.state[:, env.sl_qvel][:, env.index.base_linvel]
+    assert np.all(np.abs(drift[:, :2]) <= 0.1) and np.abs(drift[:, :2]).max() > 0.08 and np.all(drift[:, 2] == 0)
+    assert (drift[:, 0] < 0).any() and (drift[:, 0] > 0).any()
+    env.robust_scale = 0.0
+    env.reset()
+    assert np.all(env.state[:, env.sl_qvel][:, env.index.base_linvel] == 0)
+    env.close()
+    plain = BruceVecEnv(EnvConfig(num_envs=4, **QUIET), seed=3)
+    plain.reset()
+    assert np.all(plain.state[:, plain.sl_qvel] == 0)
+    plain.close()
+
+
 def test_the_electrical_energy_model_costs_what_the_metrics_say():
     from controllers.eco_policy.training.env import step_energy_cost_w
     from sim.metrics import electrical_power, motor_power

@@ -292,6 +292,10 @@ class BruceVecEnv:
             tilt = self.robust_scale * cfg.randomization.init_euler_rad
             rpy = self.rng.uniform(-tilt, tilt, (k, 3))
             state[:, self.sl_base_quat] = quat_from_euler_xyz(rpy)
+        drift = self.robust_scale * cfg.randomization.init_base_velocity_mps
+        if drift > 0:
+            lin = self.sl_base_linvel
+            state[:, lin.start : lin.start + 2] = self.rng.uniform(-drift, drift, (k, 2))
         state[:, self.sl_time] = 0.0
         if cfg.randomization.has_terrain:  # the highest foot point on the floor plane
             lift = (self.nominal_foot_xy[None] * self.ground_gradient[ids][:, None]).sum(axis=-1).max(axis=1)
@@ -340,6 +344,14 @@ class BruceVecEnv:
         return assist_wrench(tilt_axis, ang_vel_world, vel_error, self.mass, self.assist_scale,
                              self.cfg.assist)
 
+    def steady_force_now(self) -> np.ndarray:
+        """(n, 2) the steady force on each base in this step: zero once the episode has run past
+        ``Perturbations.steady_force_duration_s``."""
+        duration_s = self.cfg.perturbations.steady_force_duration_s
+        if duration_s is None:
+            return self.steady_force
+        return self.steady_force * (self.episode_step * self.cfg.policy_dt_s < duration_s)[:, None]
+
     def _controls(self, targets: np.ndarray, push: bool, assist: bool, steady: bool = False) -> np.ndarray:
         """Per-substep controls: leg targets (with the action delay), arm targets, and, with a
         push, the assist or a steady force, the applied wrench on the base (one path for all)."""
@@ -358,7 +370,7 @@ class BruceVecEnv:
                 ctrl[:, :, col : col + 3] = force[:, None, :]
                 ctrl[:, :, col + 3 : col + 6] = torque[:, None, :]
             if steady:
-                ctrl[:, :, col : col + 2] += self.steady_force[:, None, :]
+                ctrl[:, :, col : col + 2] += self.steady_force_now()[:, None, :]
         if push:
             duration_s, dt = self.cfg.perturbations.push_duration_s, self.cfg.physics_dt_s
             n_total = max(1, int(round(duration_s / dt)))
@@ -399,7 +411,7 @@ class BruceVecEnv:
             self.state[:, lin.start : lin.start + 2] += self.rng.uniform(-pert.impulse_lin_mps, pert.impulse_lin_mps, (n, 2))
             self.state[:, self.sl_base_angvel] += self.rng.uniform(-pert.impulse_ang_radps, pert.impulse_ang_radps, (n, 3))
 
-        assist, steady = self.assist_scale > 0, bool(self.steady_force.any())
+        assist, steady = self.assist_scale > 0, bool(self.steady_force_now().any())
         ctrl = self._controls(targets, push, assist, steady)
         self.push_left_s = max(0.0, self.push_left_s - cfg.policy_dt_s)
         start = time.perf_counter()
@@ -504,7 +516,7 @@ class BruceVecEnv:
         qvel = self.state[rows][:, self.sl_qvel]
         yaw = rpy[:, 2]
         critic = critic_frame(frame_clean, to_heading_frame(yaw, qvel[:, self.index.base_linvel]), yaw,
-                              self.push_force[rows] + np.pad(self.steady_force[rows], ((0, 0), (0, 1))),
+                              self.push_force[rows] + np.pad(self.steady_force_now()[rows], ((0, 0), (0, 1))),
                               self.push_torque[rows], self.friction[rows], self.mass[rows],
                               spec.stance_mask(self.phase()[rows]),
                               self.contact_prev[rows].astype(float))

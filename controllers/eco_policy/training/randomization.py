@@ -41,6 +41,9 @@ class Randomization:
     """Terrain: pitch of the floor plane per episode (deg; positive rises along +x; not in the paper)."""
     side_slope_deg: tuple | None = None
     """Terrain: roll of the floor plane per episode (deg; positive rises along +y; not in the paper)."""
+    init_base_velocity_mps: float = 0.0
+    """Initial horizontal base velocity drawn from +-this per axis (m/s; not in the paper): starts from
+    standing that already drift, so that the first step is trained in every direction."""
 
     @staticmethod
     def off() -> "Randomization":
@@ -80,6 +83,9 @@ class Perturbations:
     """Largest steady horizontal force on the base per axis (N), drawn for each episode at its start and held
     through it: a wind or a towed load (not in the paper; 0: none). The lean gait fell within 1.3 s of its
     start in a 2 N headwind from t = 0, pitching backwards without a step (docs/training.md)."""
+    steady_force_duration_s: float | None = None
+    """How long the steady force acts from each episode's start (s): a start against a force, the walk
+    after it free; none: the whole episode."""
 
     @staticmethod
     def off() -> "Perturbations":
