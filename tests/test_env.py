@@ -175,7 +175,7 @@ def test_a_steady_force_is_drawn_per_episode_held_and_moves_the_robot_its_way():
     assert np.all(np.abs(drawn) <= 2.0) and np.all(drawn != 0)  # within +-scale x steady_force_n per axis
     env.steady_force[:] = [[3.0, 0.0], [-3.0, 0.0], [0.0, 3.0], [0.0, -3.0]]
     col = env.model.nu + 6 * env.base_body
-    ctrl = env._controls(env.joint_targets(np.zeros((4, 10))), False, False, True)
+    ctrl = env._controls(env.joint_targets(np.zeros((4, 10))), False, False, env.steady_force_now())
     np.testing.assert_allclose(ctrl[:, :, col : col + 2], np.repeat(env.steady_force[:, None], env.cfg.substeps, 1))
     for _ in range(30):
         env.step(np.zeros((4, 10)))
@@ -194,7 +194,7 @@ def test_a_start_force_acts_only_over_the_episodes_first_seconds():
     acting = []
     for _ in range(8):
         acting.append(env.steady_force_now().copy())
-        ctrl = env._controls(env.joint_targets(np.zeros((2, 10))), False, False, True)
+        ctrl = env._controls(env.joint_targets(np.zeros((2, 10))), False, False, env.steady_force_now())
         np.testing.assert_allclose(ctrl[:, 0, col : col + 2], acting[-1])
         env.step(np.zeros((2, 10)))
     steps = round(0.05 / env.cfg.policy_dt_s)

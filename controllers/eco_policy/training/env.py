@@ -352,11 +352,12 @@ class BruceVecEnv:
             return self.steady_force
         return self.steady_force * (self.episode_step * self.cfg.policy_dt_s < duration_s)[:, None]
 
-    def _controls(self, targets: np.ndarray, push: bool, assist: bool, steady: bool = False) -> np.ndarray:
+    def _controls(self, targets: np.ndarray, push: bool, assist: bool, steady_force: np.ndarray | None = None) -> np.ndarray:
         """Per-substep controls: leg targets (with the action delay), arm targets, and, with a
-        push, the assist or a steady force, the applied wrench on the base (one path for all)."""
+        push, the assist or a steady force ((n, 2) N, :meth:`steady_force_now`), the applied wrench on the
+        base (one path for all)."""
         n, sub, m = self.num_envs, self.cfg.substeps, self.model
-        wrench = push or assist or steady
+        wrench = push or assist or steady_force is not None
         width = m.nu + (6 * m.nbody if wrench else 0)
         ctrl = np.empty((n, sub, width))
         late = np.arange(sub)[None, :] >= self.delay_substeps[:, None]  # (n, sub): new target applies
@@ -369,8 +370,8 @@ class BruceVecEnv:
                 force, torque = self.assist()
                 ctrl[:, :, col : col + 3] = force[:, None, :]
                 ctrl[:, :, col + 3 : col + 6] = torque[:, None, :]
-            if steady:
-                ctrl[:, :, col : col + 2] += self.steady_force_now()[:, None, :]
+            if steady_force is not None:
+                ctrl[:, :, col : col + 2] += steady_force[:, None, :]
         if push:
             duration_s, dt = self.cfg.perturbations.push_duration_s, self.cfg.physics_dt_s
             n_total = max(1, int(round(duration_s / dt)))
@@ -411,8 +412,8 @@ class BruceVecEnv:
             self.state[:, lin.start : lin.start + 2] += self.rng.uniform(-pert.impulse_lin_mps, pert.impulse_lin_mps, (n, 2))
             self.state[:, self.sl_base_angvel] += self.rng.uniform(-pert.impulse_ang_radps, pert.impulse_ang_radps, (n, 3))
 
-        assist, steady = self.assist_scale > 0, bool(self.steady_force_now().any())
-        ctrl = self._controls(targets, push, assist, steady)
+        steady = self.steady_force_now()
+        ctrl = self._controls(targets, push, self.assist_scale > 0, steady if steady.any() else None)
         self.push_left_s = max(0.0, self.push_left_s - cfg.policy_dt_s)
         start = time.perf_counter()
         sub = cfg.substeps
