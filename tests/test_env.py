@@ -111,6 +111,21 @@ def test_mean_velocity_follows_the_base_velocity_over_a_gait_cycle():
     env.close()
 
 
+def test_the_swing_height_term_pays_a_lifted_robot_on_its_planned_swing():
+    """``swing_height`` reads the env's foot heights and gait clock: a robot held 5 cm above the floor gets the
+    full floor on the foot the clock has in the air, one standing on it almost nothing."""
+    cfg = EnvConfig(num_envs=2, reward_scales_override=(("swing_height", 1.0),), spread_episode_starts=False, **QUIET)
+    env = BruceVecEnv(cfg, seed=0)
+    env.reset()
+    env.episode_step[:] = round(0.25 * cfg.gait_cycle_s / cfg.policy_dt_s) - 1  # the next step is at mid-swing
+    env.state[0, env.sl_qpos.start + env.index.base_pos.start + 2] += 0.05
+    info = env.step(np.zeros((2, 10)))[-1]
+    expected = spec.swing_weight(env.phase()).sum(axis=-1)
+    assert expected[0] == pytest.approx(1.0, abs=0.05)
+    assert info["terms"]["swing_height"] == pytest.approx(0.5 * expected[0], abs=0.1)
+    env.close()
+
+
 def test_the_training_model_without_the_imu_sensors_steps_the_same_robot():
     """The environment compiles the model without the sensors it never reads: every state and every
     sensor it does read must match the full model's, step for step, bit for bit."""

@@ -99,6 +99,17 @@ def test_symmetric_policy_has_zero_mirror_cost():
     assert float(asym.detach()) > 1e-3
 
 
+def test_swing_height_pays_up_to_its_floor_only_for_a_foot_the_clock_has_in_the_air():
+    phase = np.linspace(0, 1, 200, endpoint=False)
+    w = spec.swing_weight(phase)
+    stance = spec.stance_mask(phase)
+    assert np.all(w[stance] < 0.11) and np.all(w[~stance] > 0.0) and w.max() == pytest.approx(1.0, abs=1e-3)
+    lean, high, higher = (R.swing_height(np.full((200, 2), h), w) for h in (0.012, 0.03, 0.06))
+    assert np.allclose(higher, high) and np.allclose(lean, 0.4 * high)
+    # the floor is a term of its own, switched on by its scale; the lean gait earns nothing from the band
+    assert "swing_height" in R.OPTIONAL_TERMS and R.foot_clearance(np.full((1, 2), 0.012), np.ones((1, 2), bool))[0] == 0.0
+
+
 def test_stance_and_reference_are_mirror_images_half_a_cycle_apart():
     phase = np.linspace(0, 1, 50, endpoint=False)
     assert np.array_equal(spec.stance_mask(phase + 0.5)[:, ::-1], spec.stance_mask(phase))

@@ -136,6 +136,13 @@ def stance_mask(phase: np.ndarray, double_support: float = 0.1) -> np.ndarray:
     return np.stack([(s < 0) | both, (s >= 0) | both], axis=-1)
 
 
+def swing_weight(phase: np.ndarray) -> np.ndarray:
+    """(..., 2) how far each foot (right, left) is into its planned swing, 0 at lift-off and touch-down
+    and 1 at mid-swing: |sin| on the half cycle in which :func:`stance_mask` plans it in the air."""
+    s = np.sin(2.0 * np.pi * phase)
+    return np.stack([np.maximum(s, 0.0), np.maximum(-s, 0.0)], axis=-1)
+
+
 REFERENCE_JOINTS = tuple(LEG_JOINT_KINDS.index(k) for k in ("hip_pitch", "knee_pitch", "ankle_pitch"))
 """Indices (per leg) of the joints the stepping reference drives, in the order of its amplitude."""
 _PER_LEG = len(LEG_JOINT_KINDS)

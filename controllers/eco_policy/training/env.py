@@ -455,7 +455,7 @@ class BruceVecEnv:
         info = {"terms": {k: float(v.mean()) for k, v in terms.items()},
                 "vx_mps": float(ctx["vel_heading"][:, 0].mean()), "command_vx_mps": float(ctx["cmd"][:, 0].mean()),
                 "vx_abs_error_mps": float(np.abs(ctx["mean_vel_xy"][settled, 0] - ctx["cmd"][settled, 0]).sum()),
-                "settled": int(settled.sum()),
+                "settled": int(settled.sum()), "foot_height_m": ctx["foot_height"],
                 "fall_low": float(low.mean()), "fall_tilt": float(tilted.mean()), "fall_contact": float(touching.mean()),
                 "timeout_critic_obs": timeout_critic_obs}
         return obs, critic_obs, reward.astype(np.float32), energy_cost, fallen, timed_out, info
@@ -490,6 +490,7 @@ class BruceVecEnv:
             yaw_rate=rotate(quat, ang_vel_base)[:, 2],
             air_time=air_time, first_contact=first_contact, foot_vel_xy=foot_vel.mean(axis=2)[..., :2],
             contact=contact, foot_height=foot_height, stance=spec.stance_mask(self.phase()),
+            swing_weight=spec.swing_weight(self.phase()),
             roll_pitch=rpy[:, :2], gravity_b=gravity_b, foot_force=foot_force,
             q_yaw_roll=qpos[:, idx.leg_qpos[self.yaw_roll]], q0_yaw_roll=NOMINAL_LEG_Q[self.yaw_roll],
             base_height=qpos[:, idx.base_pos][:, 2] - self.ground_height(qpos[:, idx.base_pos][:, :2]), self_contact=sensors[:, idx.sens_self_contact][:, 0],

@@ -46,6 +46,13 @@ def foot_clearance(foot_height_m, swing, target_m=0.03, tol_m=0.01):
     return ((np.abs(foot_height_m - target_m) < tol_m) & swing).sum(axis=-1).astype(float)
 
 
+def swing_height(foot_height_m, swing_weight, target_m=0.03):
+    """Sum over feet of w min(h / target, 1), w the planned swing's progress (spec.swing_weight): a floor
+    under the swing that pays for every mm up to the target and nothing above it. Unlike the band of
+    foot_clearance (2-4 cm) it also pays a gait that steps lower, such as the lean ECO gait's few mm."""
+    return (swing_weight * np.clip(np.asarray(foot_height_m) / target_m, 0.0, 1.0)).sum(axis=-1)
+
+
 def foot_contact_number(contact, stance):
     """Fraction of feet whose contact matches the planned stance."""
     return (contact == stance).mean(axis=-1)
@@ -145,7 +152,7 @@ AUTHORS = RewardSet("authors", {
     "base_height": 0.2, "base_acc": 0.2, "action_smoothness": -0.002, "dof_acc": -1e-7, "self_collision": -1.0,
 })
 REWARD_SETS = {s.name: s for s in (PAPER, AUTHORS)}
-OPTIONAL_TERMS = ("energy", "tracking_mean_vel")
+OPTIONAL_TERMS = ("energy", "tracking_mean_vel", "swing_height")
 """Terms in no set, switched on by giving them a scale."""
 
 
@@ -159,6 +166,7 @@ def compute_terms(ctx: dict, names, mean_vel_weight: float = MEAN_VEL_WEIGHT) ->
         "foot_air_time": lambda: foot_air_time(ctx["air_time"], ctx["first_contact"]),
         "foot_contact_velocity": lambda: foot_contact_velocity(ctx["foot_vel_xy"], ctx["contact"]),
         "foot_clearance": lambda: foot_clearance(ctx["foot_height"], ~ctx["stance"]),
+        "swing_height": lambda: swing_height(ctx["foot_height"], ctx["swing_weight"]),
         "foot_contact_number": lambda: foot_contact_number(ctx["contact"], ctx["stance"]),
         "base_orientation": lambda: base_orientation(ctx["roll_pitch"], ctx["gravity_b"][:, :2]),
         "foot_contact_forces": lambda: foot_contact_forces(ctx["foot_force"]),

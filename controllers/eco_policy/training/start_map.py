@@ -34,26 +34,38 @@ DEFAULT_FORCES_N = (-3.0, -2.5, -2.0, -1.5, -1.0, 0.0, 2.0)
 DEFAULT_DRIFTS_MPS = (-0.1, -0.05, -0.02, 0.0, 0.02, 0.05)
 
 
-def start_map(checkpoint: str | Path, forces_n, drifts_mps, speed_mps: float = 0.15, duration_s: float = 3.0) -> np.ndarray:
-    """(len(forces_n), len(drifts_mps)) time of each robot's first fall [s], NaN where it stood."""
+def nominal_env(checkpoint: str | Path, num_envs: int, speed_mps: float):
+    """(policy, env) for a checkpoint: its training environment at nominal physics, without noise, pushes or
+    the assist, every robot commanded ``speed_mps`` forwards from the gait clock's 0."""
     policy, raw = load_checkpoint(checkpoint)
     cfg = config_from_dict({k: v for k, v in raw.items() if k not in ("reference_scale", "assist_scale")})
-    force, drift = (a.ravel() for a in np.meshgrid(np.asarray(forces_n, float), np.asarray(drifts_mps, float), indexing="ij"))
-    env_cfg = dataclasses.replace(cfg.env, num_envs=len(force), nthread=1, command_vx_mps=(speed_mps, speed_mps),
+    env_cfg = dataclasses.replace(cfg.env, num_envs=num_envs, nthread=1, command_vx_mps=(speed_mps, speed_mps),
                                   command_vy_mps=(0.0, 0.0), command_yaw_radps=(0.0, 0.0),
                                   randomization=Randomization.off(), perturbations=Perturbations.off(),
                                   noise=ObsNoise.off(), spread_episode_starts=False)
     env = BruceVecEnv(env_cfg, seed=0)
     env.reference_scale, env.assist_scale = raw["reference_scale"], 0.0
+    return policy, env
+
+
+def mean_actions(policy, obs: np.ndarray) -> np.ndarray:
+    """The policy's mean action for a batch of observations: what the deployed controller acts with."""
+    with torch.no_grad():
+        return policy.action_mean(torch.as_tensor(obs, dtype=torch.float32)).numpy().astype(float)
+
+
+def start_map(checkpoint: str | Path, forces_n, drifts_mps, speed_mps: float = 0.15, duration_s: float = 3.0) -> np.ndarray:
+    """(len(forces_n), len(drifts_mps)) time of each robot's first fall [s], NaN where it stood."""
+    force, drift = (a.ravel() for a in np.meshgrid(np.asarray(forces_n, float), np.asarray(drifts_mps, float), indexing="ij"))
+    policy, env = nominal_env(checkpoint, len(force), speed_mps)
+    dt = env.cfg.policy_dt_s
     obs, _ = env.reset()
     env.state[:, env.sl_base_linvel.start] = drift
     fell_s = np.full(len(force), np.nan)
-    for k in range(int(round(duration_s / env_cfg.policy_dt_s))):
+    for k in range(int(round(duration_s / dt))):
         env.steady_force[:, 0] = force  # a robot's reset clears its force: only its first fall counts
-        with torch.no_grad():
-            actions = policy.action_mean(torch.as_tensor(obs, dtype=torch.float32)).numpy().astype(float)
-        obs, _, _, _, fallen, _, _ = env.step(actions)
-        fell_s[fallen & np.isnan(fell_s)] = (k + 1) * env_cfg.policy_dt_s
+        obs, _, _, _, fallen, _, _ = env.step(mean_actions(policy, obs))
+        fell_s[fallen & np.isnan(fell_s)] = (k + 1) * dt
     env.close()
     return fell_s.reshape(len(forces_n), len(drifts_mps))
 
