@@ -94,6 +94,26 @@ def test_exact_state_roundtrip():
     b.close()
 
 
+def test_exact_state_roundtrip_on_randomized_sloped_floors():
+    """A resumed robust phase continues on each robot's own floor: the floor plane (and its gradient, read by the
+    rewards and the fall check) is part of the state, with the other randomized model fields."""
+    cfg = EnvConfig(num_envs=4, randomization=Randomization(slope_deg=(-8.0, 8.0), side_slope_deg=(-8.0, 8.0)))
+    a, b = BruceVecEnv(cfg, seed=3), BruceVecEnv(cfg, seed=99)
+    a.robust_scale = b.robust_scale = 1.0
+    a.reset()
+    b.reset()
+    assert np.abs(a.ground_gradient).max() > 0.01
+    for _ in range(3):
+        a.step(np.full((4, 10), 0.1))
+    b.set_state(a.get_state())
+    for _ in range(3):
+        out_a, out_b = a.step(np.full((4, 10), -0.2)), b.step(np.full((4, 10), -0.2))
+        for x, y in zip(out_a[:6], out_b[:6]):
+            assert np.array_equal(x, y)
+    a.close()
+    b.close()
+
+
 def test_mean_velocity_follows_the_base_velocity_over_a_gait_cycle():
     """The state behind ``tracking_mean_vel``: an average of the heading-frame velocity with a
     gait cycle's time constant, zero after a reset."""

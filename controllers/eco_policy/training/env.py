@@ -543,9 +543,9 @@ class BruceVecEnv:
     # ------------------------------------------------------------------ exact resume
     _BUFFERS = ("state", "episode_step", "global_step", "commands", "actions", "actions_prev", "actions_prev2",
                 "targets", "delay_substeps", "euler_bias", "air_time", "contact_prev", "qd_prev", "vel_prev",
-                "mean_vel_xy", "push_force", "push_torque", "push_left_s", "steady_force", "friction", "mass", "obs_hist", "critic_hist", "reference_scale",
+                "mean_vel_xy", "push_force", "push_torque", "push_left_s", "steady_force", "friction", "ground_gradient", "mass", "obs_hist", "critic_hist", "reference_scale",
                 "assist_scale", "robust_scale", "perturbation_scale")
-    _MODEL_FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "geom_solref", "dof_frictionloss",
+    _MODEL_FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "geom_solref", "geom_quat", "dof_frictionloss",
                      "dof_armature", "actuator_gainprm", "actuator_biasprm")
 
     def get_state(self) -> dict:
@@ -565,6 +565,9 @@ class BruceVecEnv:
             for f, values in state["models"].items():
                 for m, v in zip(self.models, values):
                     getattr(m, f)[...] = v
+            if self.cfg.randomization.has_terrain:  # as after randomizing a floor: its frame is not the world's
+                for m in self.models:
+                    mujoco.mj_setConst(m, self._scratch_data)
 
     def close(self) -> None:
         self._rollout.close()
