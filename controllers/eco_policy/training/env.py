@@ -462,6 +462,7 @@ class BruceVecEnv:
 
     def _reward_context(self, qpos, qvel, sensors, power) -> dict:
         idx, cfg = self.index, self.cfg
+        phase = self.phase()
         quat = qpos[:, idx.base_quat]
         rpy = euler_xyz(quat)
         yaw = rpy[:, 2]
@@ -489,8 +490,8 @@ class BruceVecEnv:
             cmd=self.commands, vel_heading=vel_heading, ang_vel_base=ang_vel_base,
             yaw_rate=rotate(quat, ang_vel_base)[:, 2],
             air_time=air_time, first_contact=first_contact, foot_vel_xy=foot_vel.mean(axis=2)[..., :2],
-            contact=contact, foot_height=foot_height, stance=spec.stance_mask(self.phase()),
-            swing_weight=spec.swing_weight(self.phase()),
+            contact=contact, foot_height=foot_height, stance=spec.stance_mask(phase),
+            swing_weight=spec.swing_weight(phase),
             roll_pitch=rpy[:, :2], gravity_b=gravity_b, foot_force=foot_force,
             q_yaw_roll=qpos[:, idx.leg_qpos[self.yaw_roll]], q0_yaw_roll=NOMINAL_LEG_Q[self.yaw_roll],
             base_height=qpos[:, idx.base_pos][:, 2] - self.ground_height(qpos[:, idx.base_pos][:, :2]), self_contact=sensors[:, idx.sens_self_contact][:, 0],
