@@ -257,6 +257,14 @@ def test_above_the_speed_ceiling_only_the_extra_push_size_backs_off():
                                                        min_time_between_falls_s=10.0)) == pytest.approx(0.9)
 
 
+def test_the_swing_floor_guard_integrates_the_relative_shortfall_and_lets_go_above_the_floor():
+    assert C.next_floor_guard(0.0, 0.1, 0.4, 0.2, 10.0) == pytest.approx(0.15)  # 0.2 x (1 - 0.1 / 0.4)
+    assert C.next_floor_guard(9.9, 0.0, 0.4, 0.2, 10.0) == 10.0  # at most its max
+    assert C.next_floor_guard(0.1, 0.8, 0.4, 0.2, 10.0) == 0.0  # above the floor it falls, to 0 at the lowest
+    assert C.next_floor_guard(0.3, 0.0, 0.0, 0.2, 10.0) == 0.3  # floor 0: off
+    assert C.next_floor_guard(0.3, float("nan"), 0.4, 0.2, 10.0) == 0.3  # no term measured
+
+
 def test_the_speed_guard_integrates_the_excess_over_the_ceiling_and_lets_go_below_it():
     cfg = C.RobustRamp(max_speed_ratio=1.1, speed_guard_gain=0.5, speed_guard_max=0.3)
     assert C.next_speed_guard(0.0, 1.3, cfg) == pytest.approx(0.1)

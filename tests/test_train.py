@@ -141,6 +141,36 @@ def test_the_speed_guard_weighs_the_speed_term_up_while_too_fast_and_resumes(tmp
     trainer.env.close()
 
 
+def test_the_swing_floor_weighs_the_swing_term_up_while_below_its_floor_and_resumes(tmp_path):
+    floored = ["--algo", "eco", "--seed", "4", "--no-curriculum", "--reward-scale", "swing_height=6",
+               "--swing-floor", "1.0", "--swing-floor-gain", "0.5", *SMALL]  # a floor above the term's reach: g grows
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert train_main([*floored, "--iterations", "3", "--out", str(full)]) == 0
+    assert train_main([*floored, "--iterations", "2", "--out", str(part)]) == 0
+    assert train_main(["--resume", str(part), "--iterations", "3", "--no-progress"]) == 0
+    log = rows(full / "progress.csv")
+    guard = [float(r["swing_guard"]) for r in log]
+    assert guard[0] == 0.0
+    for i in (1, 2):  # g grows by gain x (1 - term / floor) of the iteration before
+        assert guard[i] == pytest.approx(guard[i - 1] + 0.5 * (1.0 - float(log[i - 1]["reward/swing_height"])), rel=1e-6)
+    assert [float(r["swing_guard"]) for r in rows(part / "progress.csv")] == pytest.approx(guard, rel=1e-6)
+    assert float(rows(part / "progress.csv")[2]["reward_per_step"]) == pytest.approx(float(log[2]["reward_per_step"]), rel=1e-6)
+    import json
+
+    from controllers.eco_policy.training.config import config_from_dict
+    from controllers.eco_policy.training.trainer import Trainer
+
+    trainer = Trainer(config_from_dict(json.loads((full / "config.json").read_text())), full, resume=True)
+    g = trainer.swing_guard
+    assert g == pytest.approx(guard[2] + 0.5 * (1.0 - float(log[2]["reward/swing_height"])), rel=1e-6)
+    trainer.step()
+    assert trainer.env.scales["swing_height"] == pytest.approx(6.0 * (1.0 + g))
+    trainer.env.close()
+    with pytest.raises(ValueError, match="swing_floor needs a swing_height scale"):
+        config_from_dict({**json.loads((full / "config.json").read_text()), "env": {
+            **json.loads((full / "config.json").read_text())["env"], "reward_scales_override": []}})
+
+
 def test_init_from_starts_the_actor_warms_the_critic_and_checks_the_spec(tmp_path, capsys):
     start = tmp_path / "start"
     assert train_main(["--algo", "ppo", "--iterations", "1", "--no-curriculum", "--out", str(start), *SMALL]) == 0

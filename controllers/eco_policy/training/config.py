@@ -212,6 +212,19 @@ class TrainConfig:
     relax. Candidate, not A/B-tested on its own: its one probe (training_runs/probes/release-s1) ran
     before the IMU-error bound, whose absence caused that collapse; the PID anti-windup now relaxes
     lambda once the energy falls below the threshold."""
+    swing_floor: float = 0.0
+    """Mean per-step ``swing_height`` reward term that a multiplier on its scale holds the run to, from the
+    end of the training wheels on (0: off; 2 / pi: a 3 cm floor met over every swing; seed 1 at its energy
+    start stepped 25 mm at 0.24, ``ppo`` v0.60 24 mm at 0.38). Needs a ``swing_height`` scale > 0 in
+    env.reward_scales_override. The reward at a fixed scale of 6 only slowed the energy phase's
+    flattening of the step (docs/training.md, SE6). Floor 0.3 with the defaults below from seed 1's energy
+    start held a 28-30 mm step to ~5 W, but at ~4 W the walker ran at 1.2-1.7 x the command and fell every
+    2-14 s, missed the energy gate and collapsed in the robust phase (docs/training.md, SEG), so it is off."""
+    swing_floor_gain: float = 0.2
+    """The swing floor's multiplier g grows by this x (1 - term / swing_floor) per iteration, within [0,
+    ``swing_floor_max``]; the term's scale is (1 + g) x its configured one (curriculum.next_floor_guard)."""
+    swing_floor_max: float = 10.0
+    """Largest swing-floor multiplier g."""
     recipe: str = "single"
     """"pipeline": the phases walk -> track -> energy -> robust in one run, each entered by its
     gate (pipeline.py); "single": one phase, as configured."""
@@ -219,6 +232,11 @@ class TrainConfig:
     """Gates and settings of the pipeline's phases."""
 
     def __post_init__(self):
+        if self.swing_floor < 0 or self.swing_floor_gain < 0 or self.swing_floor_max < 0:
+            raise ValueError(f"swing_floor, swing_floor_gain and swing_floor_max must be >= 0, got {self.swing_floor}, "
+                             f"{self.swing_floor_gain} and {self.swing_floor_max}")
+        if self.swing_floor > 0 and self.env.reward_scales().get("swing_height", 0.0) <= 0:
+            raise ValueError("swing_floor needs a swing_height scale > 0 (env.reward_scales_override, e.g. swing_height=6)")
         if self.energy_limit_hold_tolerance < 0:
             raise ValueError(f"energy_limit_hold_tolerance must be >= 0, got {self.energy_limit_hold_tolerance}")
         if self.desired_kl_schedule and (len(self.desired_kl_schedule) != 4 or min(self.desired_kl_schedule[:2]) <= 0):

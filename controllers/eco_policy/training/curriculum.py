@@ -209,3 +209,13 @@ def next_speed_guard(guard: float, speed_ratio: float, cfg: RobustRamp) -> float
     if cfg.speed_guard_gain <= 0 or not math.isfinite(cfg.max_speed_ratio) or not math.isfinite(speed_ratio):
         return guard
     return min(cfg.speed_guard_max, max(0.0, guard + cfg.speed_guard_gain * (speed_ratio - cfg.max_speed_ratio)))
+
+
+def next_floor_guard(guard: float, term: float, floor: float, gain: float, max_guard: float) -> float:
+    """The swing floor's multiplier after an iteration whose ``swing_height`` term averaged ``term``: an
+    integral on the relative shortfall 1 - term / floor, kept within [0, ``max_guard``] (it falls again
+    while the term is above the floor). A Lagrange multiplier on the reward side, for the constraint
+    term >= floor: the term's scale is (1 + g) x its configured one. ``floor`` 0: off."""
+    if floor <= 0 or gain <= 0 or not math.isfinite(term):
+        return guard
+    return min(max_guard, max(0.0, guard + gain * (1.0 - term / floor)))

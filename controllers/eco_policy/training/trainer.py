@@ -57,7 +57,7 @@ class Trainer:
     CSV_FIELDS = ("iteration", "env_steps", "wall_s", "steps_per_s", "reward_per_step", "episode_reward",
                   "episode_length_s", "energy_cost_w", "mirror_cost", "lambda_energy", "lambda_mirror",
                   "energy_limit_w", "bc_weight", "actor_frozen", "curriculum_weight", "assist_scale",
-                  "reference_scale", "robust_scale", "perturbation_scale", "speed_guard", "gate_open", "speed_ratio", "speed_abs_error_ratio", "time_between_falls_s", "fall_rate",
+                  "reference_scale", "robust_scale", "perturbation_scale", "speed_guard", "swing_guard", "gate_open", "speed_ratio", "speed_abs_error_ratio", "time_between_falls_s", "fall_rate",
                   "approx_kl", "clip_fraction", "explained_variance", "advantage_value_share", "entropy", "learning_rate",
                   "loss_value", "action_std", "estimator_vx_error_mps", "estimator_pitch_error_rad",
                   "time_physics_s", "time_env_s", "time_inference_s", "time_update_s")
@@ -82,6 +82,9 @@ class Trainer:
         self.speed_guard = 0.0
         """The speed guard's multiplier on the gait-cycle speed term (curriculum.next_speed_guard)."""
         self.mean_vel_scale = self.env.scales.get("tracking_mean_vel", 0.0)
+        self.swing_guard = 0.0
+        """The swing floor's multiplier on the swing_height term (curriculum.next_floor_guard)."""
+        self.swing_scale = self.env.scales.get("swing_height", 0.0)
         self.trained_scales = self.scales()
         """(assist, reference) scales of the last iteration trained (recorded in checkpoints)."""
         n = self.env.num_envs
@@ -243,6 +246,8 @@ class Trainer:
         self.env.perturbation_scale = C.perturbation_scale(level, self.cfg.robust_ramp)
         if "tracking_mean_vel" in self.env.scales:
             self.env.scales["tracking_mean_vel"] = (1.0 + self.speed_guard) * self.mean_vel_scale
+        if "swing_height" in self.env.scales:
+            self.env.scales["swing_height"] = (1.0 + self.swing_guard) * self.swing_scale
         if hasattr(self.policy, "imu_error_bound_rad"):
             self.policy.imu_error_bound_rad.fill_(self.env.robust_scale * self.cfg.env.noise.euler_bias_rad)
         self.learner.bound_std()
@@ -256,6 +261,10 @@ class Trainer:
         if self.robust_scale is not None and not weight:  # ramps only once the wheels are off
             self.robust_scale = C.next_robust_scale(self.robust_scale, gate, self.cfg.robust_ramp)
             self.speed_guard = C.next_speed_guard(self.speed_guard, gate.speed_ratio, self.cfg.robust_ramp)
+        swing_guard = self.swing_guard
+        if not weight:
+            self.swing_guard = C.next_floor_guard(self.swing_guard, terms.get("swing_height", math.nan),
+                                                  self.cfg.swing_floor, self.cfg.swing_floor_gain, self.cfg.swing_floor_max)
         mirror = self.mirror_cost(batch.obs)
         stats.update(self.estimator_errors(batch))
         self.recent_rows = (self.recent_rows + [(stats["energy_cost_w"], stats["fall_rate"])])[-GATE_WINDOW:]
@@ -288,7 +297,7 @@ class Trainer:
                    assist_scale=self.env.assist_scale, reference_scale=self.env.reference_scale,
                    robust_scale=math.nan if self.robust_scale is None else self.env.robust_scale,
                    perturbation_scale=math.nan if self.robust_scale is None else self.env.perturbation_scale,
-                   speed_guard=guard,
+                   speed_guard=guard, swing_guard=swing_guard,
                    gate_open=float(gate_open), speed_ratio=gate.speed_ratio,
                    time_between_falls_s=gate.time_between_falls_s,
                    action_std=float(self.policy.log_std.detach().exp().mean()), **stats,
@@ -324,7 +333,7 @@ class Trainer:
                       "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": self.wall_s,
                       "curriculum_weight": self.weight, "trained_scales": self.trained_scales,
                       "robust_scale": self.robust_scale, "speed_guard": self.speed_guard,
-                      "env": self.env.get_state(), "obs": self.obs, "critic_obs": self.critic_obs,
+                      "swing_guard": self.swing_guard, "env": self.env.get_state(), "obs": self.obs, "critic_obs": self.critic_obs,
                       "ep_return": self.ep_return, "ep_length": self.ep_length, "recent_rows": self.recent_rows,
                       "torch_rng": torch.get_rng_state(), "generator": self.generator.get_state()},
                      self.out / "resume.pt")
@@ -349,6 +358,7 @@ class Trainer:
         if self.robust_scale is not None and state.get("robust_scale") is not None:
             self.robust_scale = state["robust_scale"]
         self.speed_guard = state.get("speed_guard", 0.0)
+        self.swing_guard = state.get("swing_guard", 0.0)
         if len(state["ep_length"]) == self.env.num_envs:
             self.env.set_state(state["env"])
             self.obs, self.critic_obs = state["obs"], state["critic_obs"]
