@@ -1,4 +1,5 @@
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -7,6 +8,8 @@ import torch
 from controllers.eco_policy.training.algorithms import ALGORITHMS
 from controllers.eco_policy.policy import CheckpointError, PolicyController, export, load_checkpoint
 from controllers.eco_policy.train import main as train_main
+from controllers.eco_policy.training.config import config_from_dict
+from controllers.eco_policy.training.trainer import Trainer
 from sim.harness import EpisodeConfig, VelocityCommand, run_episode
 
 SMALL = ["--num-envs", "64", "--steps-per-env", "8", "--actor-hidden", "32", "32", "--critic-hidden", "32", "32",
@@ -113,27 +116,28 @@ def test_resume_can_start_the_robust_phase_and_records_it(tmp_path):
     assert [r["iteration"] for r in rows(out / "progress.csv")] == ["1", "2"]
 
 
+def guarded_run(tmp_path, flags, column):
+    """Train 3 iterations in one go and 2 + 1 resumed; check that the resumed run logs the same ``column`` and
+    reward, and return the full run's log, its ``column`` and a trainer resumed from its end."""
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert train_main([*flags, "--iterations", "3", "--out", str(full)]) == 0
+    assert train_main([*flags, "--iterations", "2", "--out", str(part)]) == 0
+    assert train_main(["--resume", str(part), "--iterations", "3", "--no-progress"]) == 0
+    log = rows(full / "progress.csv")
+    guard = [float(r[column]) for r in log]
+    assert [float(r[column]) for r in rows(part / "progress.csv")] == pytest.approx(guard, rel=1e-6)
+    assert float(rows(part / "progress.csv")[2]["reward_per_step"]) == pytest.approx(float(log[2]["reward_per_step"]), rel=1e-6)
+    return log, guard, Trainer(config_from_dict(json.loads((full / "config.json").read_text())), full, resume=True)
+
+
 def test_the_speed_guard_weighs_the_speed_term_up_while_too_fast_and_resumes(tmp_path):
     guarded = ["--algo", "eco", "--seed", "3", "--recipe", "single", "--robust", "--no-curriculum",
                "--reward-scale", "tracking_mean_vel=6", "--robust-gate-max-speed-ratio", "-1",
                "--robust-ramp.speed-guard-gain", "0.5", "--robust-ramp.speed-guard-max", "100", *SMALL]
-    full, part = tmp_path / "full", tmp_path / "part"
-    assert train_main([*guarded, "--iterations", "3", "--out", str(full)]) == 0
-    assert train_main([*guarded, "--iterations", "2", "--out", str(part)]) == 0
-    assert train_main(["--resume", str(part), "--iterations", "3", "--no-progress"]) == 0
-    log = rows(full / "progress.csv")
-    guard = [float(r["speed_guard"]) for r in log]
+    log, guard, trainer = guarded_run(tmp_path, guarded, "speed_guard")
     assert guard[0] == 0.0  # the first iteration trains at the configured scale
     for i in (1, 2):  # then g grows by gain x (speed ratio - ceiling) of the iteration before
         assert guard[i] == pytest.approx(guard[i - 1] + 0.5 * (float(log[i - 1]["speed_ratio"]) + 1.0), rel=1e-6)
-    assert [float(r["speed_guard"]) for r in rows(part / "progress.csv")] == pytest.approx(guard, rel=1e-6)
-    assert float(rows(part / "progress.csv")[2]["reward_per_step"]) == pytest.approx(float(log[2]["reward_per_step"]), rel=1e-6)
-    import json
-
-    from controllers.eco_policy.training.config import config_from_dict
-    from controllers.eco_policy.training.trainer import Trainer
-
-    trainer = Trainer(config_from_dict(json.loads((full / "config.json").read_text())), full, resume=True)
     g = trainer.speed_guard
     assert g == pytest.approx(guard[2] + 0.5 * (float(log[2]["speed_ratio"]) + 1.0), rel=1e-6)
     trainer.step()
@@ -144,31 +148,18 @@ def test_the_speed_guard_weighs_the_speed_term_up_while_too_fast_and_resumes(tmp
 def test_the_swing_floor_weighs_the_swing_term_up_while_below_its_floor_and_resumes(tmp_path):
     floored = ["--algo", "eco", "--seed", "4", "--no-curriculum", "--reward-scale", "swing_height=6",
                "--swing-floor", "1.0", "--swing-floor-gain", "0.5", *SMALL]  # a floor above the term's reach: g grows
-    full, part = tmp_path / "full", tmp_path / "part"
-    assert train_main([*floored, "--iterations", "3", "--out", str(full)]) == 0
-    assert train_main([*floored, "--iterations", "2", "--out", str(part)]) == 0
-    assert train_main(["--resume", str(part), "--iterations", "3", "--no-progress"]) == 0
-    log = rows(full / "progress.csv")
-    guard = [float(r["swing_guard"]) for r in log]
+    log, guard, trainer = guarded_run(tmp_path, floored, "swing_guard")
     assert guard[0] == 0.0
     for i in (1, 2):  # g grows by gain x (1 - term / floor) of the iteration before
         assert guard[i] == pytest.approx(guard[i - 1] + 0.5 * (1.0 - float(log[i - 1]["reward/swing_height"])), rel=1e-6)
-    assert [float(r["swing_guard"]) for r in rows(part / "progress.csv")] == pytest.approx(guard, rel=1e-6)
-    assert float(rows(part / "progress.csv")[2]["reward_per_step"]) == pytest.approx(float(log[2]["reward_per_step"]), rel=1e-6)
-    import json
-
-    from controllers.eco_policy.training.config import config_from_dict
-    from controllers.eco_policy.training.trainer import Trainer
-
-    trainer = Trainer(config_from_dict(json.loads((full / "config.json").read_text())), full, resume=True)
     g = trainer.swing_guard
     assert g == pytest.approx(guard[2] + 0.5 * (1.0 - float(log[2]["reward/swing_height"])), rel=1e-6)
     trainer.step()
     assert trainer.env.scales["swing_height"] == pytest.approx(6.0 * (1.0 + g))
     trainer.env.close()
+    config = json.loads((tmp_path / "full" / "config.json").read_text())
     with pytest.raises(ValueError, match="swing_floor needs a swing_height scale"):
-        config_from_dict({**json.loads((full / "config.json").read_text()), "env": {
-            **json.loads((full / "config.json").read_text())["env"], "reward_scales_override": []}})
+        config_from_dict({**config, "env": {**config["env"], "reward_scales_override": []}})
 
 
 def test_init_from_starts_the_actor_warms_the_critic_and_checks_the_spec(tmp_path, capsys):
