@@ -208,7 +208,7 @@ def next_speed_guard(guard: float, speed_ratio: float, cfg: RobustRamp) -> float
     integral on the excess over ``max_speed_ratio`` (it falls again while the gait is below it)."""
     if cfg.speed_guard_gain <= 0 or not math.isfinite(cfg.max_speed_ratio) or not math.isfinite(speed_ratio):
         return guard
-    return min(cfg.speed_guard_max, max(0.0, guard + cfg.speed_guard_gain * (speed_ratio - cfg.max_speed_ratio)))
+    return integrate_guard(guard, cfg.speed_guard_gain * (speed_ratio - cfg.max_speed_ratio), cfg.speed_guard_max)
 
 
 def next_floor_guard(guard: float, term: float, floor: float, gain: float, max_guard: float) -> float:
@@ -218,4 +218,10 @@ def next_floor_guard(guard: float, term: float, floor: float, gain: float, max_g
     term >= floor: the term's scale is (1 + g) x its configured one. ``floor`` 0: off."""
     if floor <= 0 or gain <= 0 or not math.isfinite(term):
         return guard
-    return min(max_guard, max(0.0, guard + gain * (1.0 - term / floor)))
+    return integrate_guard(guard, gain * (1.0 - term / floor), max_guard)
+
+
+def integrate_guard(guard: float, step: float, max_guard: float) -> float:
+    """A guard multiplier after one integral step, kept within [0, ``max_guard``]: the rule the speed guard and
+    the swing floor share (each term's scale is (1 + g) x its configured one)."""
+    return min(max_guard, max(0.0, guard + step))
